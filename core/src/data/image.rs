@@ -1,0 +1,44 @@
+//! RGB8 images.
+
+use serde::{Deserialize, Serialize};
+
+/// A row-major RGB8 image, top row first (already upright, unlike raw OpenGL/MuJoCo read-backs).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Image {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// `width * height * 3` bytes.
+    pub data: Vec<u8>,
+}
+
+impl Image {
+    /// A black image.
+    pub fn new(width: u32, height: u32) -> Image {
+        Image { width, height, data: vec![0; (width * height * 3) as usize] }
+    }
+
+    /// The RGB value at (x, y).
+    pub fn pixel(&self, x: u32, y: u32) -> [u8; 3] {
+        let i = ((y * self.width + x) * 3) as usize;
+        [self.data[i], self.data[i + 1], self.data[i + 2]]
+    }
+
+    /// Two images of equal height side by side.
+    pub fn hconcat(&self, other: &Image) -> Image {
+        let h = self.height.max(other.height);
+        let w = self.width + other.width;
+        let mut out = Image::new(w, h);
+        for y in 0..h {
+            for (img, x0) in [(self, 0u32), (other, self.width)] {
+                if y < img.height {
+                    let src = &img.data[(y * img.width * 3) as usize..((y + 1) * img.width * 3) as usize];
+                    let d0 = ((y * w + x0) * 3) as usize;
+                    out.data[d0..d0 + src.len()].copy_from_slice(src);
+                }
+            }
+        }
+        out
+    }
+}

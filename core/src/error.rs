@@ -1,0 +1,50 @@
+//! The crate-wide error type.
+
+use thiserror::Error as ThisError;
+
+/// Everything that can go wrong in regen-core.
+#[derive(Debug, ThisError)]
+pub enum Error {
+    /// A suite name that is not one of object, goal, spatial, kitchen.
+    #[error("unknown suite `{0}` (expected one of: object, goal, spatial, kitchen)")]
+    UnknownSuite(String),
+    /// A task id outside the suite.
+    #[error("task {task} out of range for suite {suite} (it has {count} tasks)")]
+    TaskOutOfRange {
+        /// Suite name.
+        suite: String,
+        /// The requested task.
+        task: usize,
+        /// Number of tasks in the suite.
+        count: usize,
+    },
+    /// An init-state index outside the split.
+    #[error("init state {index} out of range ({count} available)")]
+    InitOutOfRange {
+        /// The requested index.
+        index: usize,
+        /// Number available.
+        count: usize,
+    },
+    /// A bad argument (resolution, batch size, ...).
+    #[error("invalid argument: {0}")]
+    InvalidArgument(String),
+    /// Rendering failed (no adapter, device lost, read-back failed).
+    #[error("render error: {0}")]
+    Render(String),
+    /// An MCAP file could not be read or written.
+    #[error("mcap error: {0}")]
+    Mcap(String),
+    /// A file is structurally valid MCAP but not a ReGen episode.
+    #[error("not a ReGen episode: {0}")]
+    Episode(String),
+    /// JSON (de)serialisation failed.
+    #[error("json error: {0}")]
+    Json(#[from] serde_json::Error),
+    /// An I/O error from a reader or writer supplied by the caller.
+    #[error("io error: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// `Result` with [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;

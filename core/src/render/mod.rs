@@ -1,0 +1,18 @@
+//! Off-screen wgpu rendering of the agentview and wrist cameras.
+//!
+//! [`Renderer`] draws many [`View`]s (a slice of [`Primitive`]s seen by a [`Camera`]) in one GPU
+//! submission with one read-back, on Vulkan/GL natively (lavapipe/llvmpipe when there is no GPU) and
+//! WebGPU/WebGL2 in the browser. [`sample`] holds a deterministic scene for benchmarks.
+
+mod batch;
+mod mesh;
+mod oneshot;
+mod renderer;
+pub mod sample;
+pub mod scene;
+mod targets;
+#[cfg(all(test, not(target_arch = "wasm32")))]
+mod tests;
+
+pub use renderer::{BACKGROUND, MAX_RES, MIN_RES, Renderer};
+pub use scene::{Camera, Primitive, View};

@@ -1,0 +1,71 @@
+//! The xArm gripper: finger geometry in the TCP frame, gap <-> xArm units, pinch detection.
+//!
+//! TCP frame: +z is the approach direction (out of the flange), the fingers close along ±y.
+
+use glam::Vec3;
+use parry3d::shape::SharedShape;
+
+use super::pose::Pose;
+use super::shape::Shape;
+
+/// xArm gripper position when fully open (xArm units; 0 = closed).
+pub const GRIPPER_OPEN: f32 = 850.0;
+/// Finger gap at [`GRIPPER_OPEN`], metres.
+pub const MAX_GAP: f32 = 0.085;
+/// Gripper travel per control step, xArm units (a full close takes ~9 steps).
+pub const GRIPPER_SPEED: f32 = 100.0;
+
+const FINGER_HALF: Vec3 = Vec3::new(0.009, 0.005, 0.025);
+const FINGER_Z: f32 = -0.01;
+const PALM_HALF: Vec3 = Vec3::new(0.022, 0.055, 0.02);
+const PALM_Z: f32 = -0.055;
+
+/// Finger gap (metres) for a gripper position in xArm units.
+pub fn gap_of_units(units: f32) -> f32 {
+    (units / GRIPPER_OPEN).clamp(0.0, 1.0) * MAX_GAP
+}
+
+/// Gripper position (xArm units) for a finger gap in metres.
+pub fn units_of_gap(gap: f32) -> f32 {
+    (gap / MAX_GAP).clamp(0.0, 1.0) * GRIPPER_OPEN
+}
+
+/// The three hand parts (palm, left finger, right finger) in the TCP frame, for a finger gap.
+pub fn hand_parts(gap: f32) -> [(Pose, Shape); 3] {
+    let off = gap * 0.5 + FINGER_HALF.y;
+    [
+        (Pose::from_pos(Vec3::new(0.0, 0.0, PALM_Z)), Shape::Cuboid { half: PALM_HALF }),
+        (Pose::from_pos(Vec3::new(0.0, off, FINGER_Z)), Shape::Cuboid { half: FINGER_HALF }),
+        (Pose::from_pos(Vec3::new(0.0, -off, FINGER_Z)), Shape::Cuboid { half: FINGER_HALF }),
+    ]
+}
+
+/// The hand parts as parry colliders in the TCP frame.
+pub fn hand_colliders(gap: f32) -> Vec<(Pose, SharedShape)> {
+    hand_parts(gap).iter().map(|(p, s)| (*p, s.to_parry())).collect()
+}
+
+/// The pinch extent of a body between the fingers: the min and max TCP-frame y of the body's parts
+/// that overlap the finger pads (in x and z) and lie within the current gap.
+pub fn pinch_extent(tcp: &Pose, body_pose: &Pose, colliders: &[(Pose, SharedShape)], gap: f32) -> Option<(f32, f32)> {
+    let inv = tcp.inverse();
+    let half_gap = gap * 0.5;
+    let (zmin, zmax) = (FINGER_Z - FINGER_HALF.z, FINGER_Z + FINGER_HALF.z);
+    let mut ext: Option<(f32, f32)> = None;
+    for (local, shape) in colliders {
+        let in_tcp = inv.mul(body_pose).mul(local);
+        let aabb = shape.compute_aabb(&in_tcp.to_parry());
+        let (mn, mx) = (aabb.mins, aabb.maxs);
+        let overlap_x = mn.x < FINGER_HALF.x && mx.x > -FINGER_HALF.x;
+        let overlap_z = mn.z < zmax && mx.z > zmin;
+        let overlap_y = mn.y < half_gap && mx.y > -half_gap;
+        if overlap_x && overlap_z && overlap_y {
+            let (lo, hi) = (mn.y.max(-half_gap), mx.y.min(half_gap));
+            ext = Some(match ext {
+                None => (lo, hi),
+                Some((a, b)) => (a.min(lo), b.max(hi)),
+            });
+        }
+    }
+    ext
+}

@@ -1,0 +1,123 @@
+//! Recording scripted demonstrations: run the expert without cameras (cheap), keep the state of
+//! every step, then render only successful runs, many frames per renderer call.
+
+use crate::data::{Episode, EpisodeMeta, Image, Observation, Source, Step};
+use crate::error::Result;
+use crate::render::{Renderer, View};
+use crate::sim::{SimState, World};
+
+use super::{InitState, Task};
+
+/// One expert run: the state and action of every step, and whether the goal was reached.
+#[derive(Clone, Debug)]
+pub struct ExpertRun {
+    /// The init state it started from.
+    pub init: InitState,
+    /// State before each action.
+    pub states: Vec<SimState>,
+    /// The actions.
+    pub actions: Vec<[f32; 7]>,
+    /// Whether the goal held at the end.
+    pub success: bool,
+}
+
+
+/// Runs the task's scripted expert from `init` for at most `max_steps` steps, stopping when the goal
+/// holds. `noise` scales the expert's randomness (0 = deterministic); `seed` seeds it.
+pub fn run_expert(task: &Task, init: InitState, max_steps: u32, noise: f32, seed: u64) -> ExpertRun {
+    let mut world = task.build_world(init);
+    let mut expert = task.expert(&world, seed, noise);
+    let mut states = Vec::new();
+    let mut actions = Vec::new();
+    let mut success = false;
+    for _ in 0..max_steps {
+        let action = expert.act(&world);
+        states.push(world.state());
+        actions.push(action.0);
+        world.step(&action);
+        if task.success(&world) {
+            success = true;
+            break;
+        }
+        if expert.done() {
+            break;
+        }
+    }
+    ExpertRun { init, states, actions, success }
+}
+
+impl ExpertRun {
+    /// Number of steps.
+    pub fn len(&self) -> usize {
+        self.actions.len()
+    }
+
+    /// Whether the run has no step.
+    pub fn is_empty(&self) -> bool {
+        self.actions.is_empty()
+    }
+
+    /// Renders both cameras at every step and assembles the episode (`source` = demo, stage 0).
+    pub async fn into_episode(self, task: &Task, renderer: &mut Renderer) -> Result<Episode> {
+        let mut world = task.build_world(self.init);
+        let frames = render_states(&mut world, &self.states, renderer).await?;
+        let mut steps = Vec::with_capacity(self.states.len());
+        for ((state, action), (agentview, wrist)) in self.states.iter().zip(&self.actions).zip(frames) {
+            world.set_state(state);
+            steps.push(Step {
+                obs: Observation { agentview, wrist, proprio: world.proprio() },
+                action: *action,
+                value: None,
+                state: Some(state.clone()),
+            });
+        }
+        let meta = EpisodeMeta {
+            instruction: task.instruction.to_string(),
+            suite: task.suite.name().to_string(),
+            task: task.id,
+            init_id: Some(self.init.index as u64),
+            source: Source::Demo,
+            stage: 0,
+            success: self.success,
+            control_hz: task.suite.control_hz(),
+        };
+        Ok(Episode { meta, init_state: self.states.first().cloned(), steps })
+    }
+}
+
+/// Renders (agentview, wrist) for each state of `world`'s task, in batches as large as the renderer
+/// allows. `world` is left in the last state.
+pub async fn render_states(world: &mut World, states: &[SimState], renderer: &mut Renderer) -> Result<Vec<(Image, Image)>> {
+    let per_call = (renderer.max_batch() / 2).max(1);
+    let mut out = Vec::with_capacity(states.len());
+    for chunk in states.chunks(per_call) {
+        let mut scenes = Vec::with_capacity(chunk.len());
+        for s in chunk {
+            world.set_state(s);
+            scenes.push((world.primitives(), world.agentview_camera(), world.wrist_camera()));
+        }
+        let views: Vec<View<'_>> = scenes
+            .iter()
+            .flat_map(|(p, a, w)| [View { primitives: p, camera: *a }, View { primitives: p, camera: *w }])
+            .collect();
+        let mut images = renderer.render(&views).await?.into_iter();
+        while let (Some(a), Some(w)) = (images.next(), images.next()) {
+            out.push((a, w));
+        }
+    }
+    Ok(out)
+}
+
+/// Both cameras of a world's current state.
+pub async fn render_world(world: &World, renderer: &mut Renderer) -> Result<(Image, Image)> {
+    let prims = world.primitives();
+    let views = [
+        View { primitives: &prims, camera: world.agentview_camera() },
+        View { primitives: &prims, camera: world.wrist_camera() },
+    ];
+    let mut images = renderer.render(&views).await?.into_iter();
+    match (images.next(), images.next()) {
+        (Some(a), Some(w)) => Ok((a, w)),
+        _ => Err(crate::error::Error::Render("renderer returned too few images".into())),
+    }
+}
