@@ -21,7 +21,8 @@ fn main() {
                 let a = ex.act(&w);
                 let info = w.step(&a);
                 k = step;
-                if verbose && step % 5 == 0 { let tcp = w.tcp_pose(); println!("  s{step} tcp {:.3?} a {:.2?} frac {:.2} g {:.0} held {:?} ikerr {:.4}", tcp.pos, a.0, info.motion_fraction, w.gripper_units(), w.grasped(), info.ik_pos_err); if info.motion_fraction < 0.5 { println!("     contacts {:?} blocked by {:?}", w.hand_contacts(), info.blocked_by.map(|i| w.bodies()[i].name.clone())); } }
+                if verbose && (21..30).contains(&step) { dbg_bodies(&w); }
+                if verbose && step % 5 == 0 { let tcp = w.tcp_pose(); println!("  s{step} tcp {:.3?} a {:.2?} frac {:.2} g {:.0} held {:?} ikerr {:.4}", tcp.pos, a.0, info.motion_fraction, w.gripper_units(), w.grasped(), info.ik_pos_err); if verbose && (21..30).contains(&step) { dbg_bodies(&w); } if info.motion_fraction < 0.5 { println!("     contacts {:?} blocked by {:?}", w.hand_contacts(), info.blocked_by.map(|i| w.bodies()[i].name.clone())); } }
                 if task.success(&w) { success = true; break; }
                 if ex.done() { break; }
             }
@@ -35,3 +36,5 @@ fn main() {
         println!("{} task {t}: {ok}/{n}  mean len {:.0}  ({:.0} steps/s) {}", suite, lens.iter().sum::<u32>() as f64 / lens.len().max(1) as f64, steps_total as f64 / dt, task.instruction);
     }
 }
+#[allow(dead_code)]
+fn dbg_bodies(w: &regen_core::sim::World) { for b in w.bodies() { if b.is_free() { println!("     {} {:.4?}", b.name, b.pose.pos); } } }

@@ -1,1 +1,40 @@
-fn main(){}
+//! `regen`: the ReGen command-line interface (DESIGN.md §8).
+//!
+//! Every subcommand takes the global flags `--json` (a machine-readable summary on stdout) and
+//! `--quiet` (no progress bars or notices). Errors print one line, `error: <cause>`, on stderr;
+//! the exit code is 2 for bad input (flags, files) and 1 for runtime failures.
+
+mod args;
+mod cmd;
+mod errors;
+mod files;
+mod png_out;
+mod ui;
+
+use clap::Parser;
+
+/// ReGen: continual imitation learning with World Action Models.
+#[derive(Debug, Parser)]
+#[command(name = "regen", version, about, propagate_version = true)]
+struct Cli {
+    /// Print a machine-readable JSON summary on stdout (implies no progress bars).
+    #[arg(long, global = true)]
+    json: bool,
+    /// No progress bars or notices on stderr.
+    #[arg(long, global = true)]
+    quiet: bool,
+    #[command(subcommand)]
+    command: cmd::Command,
+}
+
+fn main() {
+    errors::install_panic_hook();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => std::process::exit(errors::report_clap(e)),
+    };
+    let ui = ui::Ui::new(cli.json, cli.quiet);
+    if let Err(e) = cmd::run(cli.command, &ui) {
+        std::process::exit(errors::report(&e));
+    }
+}

@@ -13,7 +13,8 @@ import json
 import sys
 
 try:
-    from mcap.reader import make_reader
+    import lz4.frame  # noqa: F401  (mcap needs it for lz4 chunks)
+    from mcap.reader import NonSeekingReader, make_reader
 except ImportError as exc:  # pragma: no cover - the message is the point
     print(
         f"python mcap reader not importable ({exc}); run: "
@@ -66,6 +67,11 @@ def main(path):
                 if len(data) != w * h * 3:
                     fail(f"{channel.topic}: {len(data)} bytes for {w}x{h}")
                 image_sizes.setdefault(channel.topic, set()).add((w, h))
+    # The streaming reader, with chunk and data-section CRCs checked, sees the same messages.
+    with open(path, "rb") as f:
+        streamed = sum(1 for _ in NonSeekingReader(f, validate_crcs=True).iter_messages())
+    if streamed != sum(e["count"] for e in topics.values()):
+        fail(f"streaming reader saw {streamed} messages")
     if meta is None:
         fail("no /episode/meta message")
     n = meta["num_steps"]

@@ -14,8 +14,9 @@ use super::mcap_schema::{
 use crate::error::{Error, Result};
 use crate::sim::SimState;
 
-/// Largest image side accepted when reading (pixels).
-pub const MAX_IMAGE_SIDE: u32 = 8192;
+/// Largest image side (pixels) written or read. A 4096x4096 RGB8 frame is 48 MiB, 64 MiB as
+/// base64, well inside [`super::MAX_RECORD_BYTES`].
+pub const MAX_IMAGE_SIDE: u32 = 4096;
 
 fn episode_err(msg: impl Into<String>) -> Error {
     Error::Episode(msg.into())

@@ -14,9 +14,10 @@ use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use super::mcap_write::mcap_error;
 use crate::error::{Error, Result};
 
-/// Largest record (or decompressed chunk record) accepted: 64 MiB. A ReGen step message is at
-/// most a few hundred KiB (a base64 224x224 image), so this only rejects corrupt lengths.
-pub const MAX_RECORD_BYTES: usize = 64 << 20;
+/// Largest record (or decompressed chunk record) accepted: 256 MiB. A ReGen step message is
+/// a few hundred KiB at the usual resolutions (a base64 224x224 image), so this only rejects
+/// corrupt lengths before anything that large is buffered.
+pub const MAX_RECORD_BYTES: usize = 256 << 20;
 
 /// A schema as declared in the file.
 #[derive(Debug, PartialEq, Eq)]

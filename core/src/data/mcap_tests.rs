@@ -75,10 +75,10 @@ fn bytes_with(ep: &Episode, compression: Option<mcap::Compression>) -> Vec<u8> {
 }
 
 fn compressions() -> Vec<Option<mcap::Compression>> {
-    let mut all = vec![None];
     #[cfg(feature = "native")]
-    all.push(Some(mcap::Compression::Lz4));
-    all
+    return vec![None, Some(mcap::Compression::Lz4)];
+    #[cfg(not(feature = "native"))]
+    return vec![None];
 }
 
 #[test]
@@ -109,6 +109,20 @@ fn round_trip_64px_default_writer_and_sparse_values() {
     let mut empty = synthetic(0, 8, false, false, 1);
     empty.init_state = None;
     assert_eq!(read_episode(&episode_to_bytes(&empty).expect("write")).expect("read"), empty);
+}
+
+#[test]
+fn round_trip_224px_spans_several_chunks() {
+    // 8 steps of two 224x224 frames are ~3 MiB of JSON, over the writer's 1 MiB chunk size.
+    let ep = synthetic(8, 224, true, true, 13);
+    for c in compressions() {
+        let bytes = bytes_with(&ep, c);
+        assert!(bytes.len() > 3 << 20);
+        assert_eq!(read_episode(&bytes).expect("read"), ep);
+    }
+    let mut big = synthetic(1, 8, false, false, 1);
+    big.steps[0].obs.wrist = Image::new(MAX_IMAGE_SIDE + 1, 1);
+    assert!(matches!(episode_to_bytes(&big), Err(Error::Episode(_))));
 }
 
 #[test]

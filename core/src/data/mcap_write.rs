@@ -10,6 +10,7 @@ use serde::Serialize;
 use super::base64;
 use super::episode::Episode;
 use super::image::Image;
+use super::mcap_read::MAX_IMAGE_SIDE;
 use super::mcap_schema::{
     ActionMsg, CHANNELS, FORMAT_VERSION, IMAGE_ENCODING, MESSAGE_ENCODING, MetaMsg, ProprioMsg, RawImageMsg,
     SCHEMA_ENCODING, StateMsg, TOPIC_ACTION, TOPIC_AGENTVIEW, TOPIC_META, TOPIC_PROPRIO, TOPIC_STATE,
@@ -58,6 +59,12 @@ fn validate(ep: &Episode) -> Result<()> {
     let first = ep.steps.first().map(|s| (&s.obs.agentview, &s.obs.wrist));
     for (i, step) in ep.steps.iter().enumerate() {
         for (name, img) in [("agentview", &step.obs.agentview), ("wrist", &step.obs.wrist)] {
+            if img.width > MAX_IMAGE_SIDE || img.height > MAX_IMAGE_SIDE {
+                return Err(Error::Episode(format!(
+                    "step {i}: {name} image is {}x{} (at most {MAX_IMAGE_SIDE} per side)",
+                    img.width, img.height
+                )));
+            }
             let expected = u64::from(img.width) * u64::from(img.height) * 3;
             if img.data.len() as u64 != expected {
                 return Err(Error::Episode(format!(

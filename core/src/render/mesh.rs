@@ -41,6 +41,9 @@ pub(crate) const CYLINDER: [usize; LODS] = [1, 2, 3];
 /// Mesh ids of the unit sphere, coarse to fine.
 pub(crate) const SPHERE: [usize; LODS] = [4, 5, 6];
 
+/// A hull's points and its mesh id (`None` when degenerate).
+type CachedHull = (Vec<Vec3>, Option<usize>);
+
 /// All meshes in two shared arrays, plus the convex-hull cache.
 pub(crate) struct MeshLibrary {
     /// Vertices of every mesh.
@@ -49,8 +52,8 @@ pub(crate) struct MeshLibrary {
     pub indices: Vec<u32>,
     /// Mesh id -> range.
     pub ranges: Vec<MeshRange>,
-    /// Point-bytes hash -> (points, mesh id, or None for a degenerate hull).
-    hulls: HashMap<u64, Vec<(Vec<Vec3>, Option<usize>)>>,
+    /// Point-bytes hash -> the hulls with that hash.
+    hulls: HashMap<u64, Vec<CachedHull>>,
     /// Sizes of the arrays holding only the unit meshes.
     static_len: (usize, usize, usize),
 }
@@ -105,12 +108,18 @@ impl MeshLibrary {
             p.to_array().map(f32::to_bits).hash(&mut hasher);
         }
         let key = hasher.finish();
-        let cached = self.hulls.get(&key).and_then(|b| b.iter().find(|(pts, _)| pts.as_slice() == points));
+        let cached = self
+            .hulls
+            .get(&key)
+            .and_then(|b| b.iter().find(|(pts, _)| pts.as_slice() == points));
         if let Some((_, id)) = cached {
             return *id;
         }
         let id = hull_mesh(points).map(|(v, i)| self.push(&v, &i));
-        self.hulls.entry(key).or_default().push((points.to_vec(), id));
+        self.hulls
+            .entry(key)
+            .or_default()
+            .push((points.to_vec(), id));
         id
     }
 
@@ -199,7 +208,11 @@ pub(crate) fn unit_sphere(segments: u32, rings: u32) -> (Vec<Vertex>, Vec<u32>) 
         let theta = PI * r as f32 / rings as f32; // 0 at the north pole (+z)
         for s in 0..=segments {
             let phi = TAU * s as f32 / segments as f32;
-            let p = Vec3::new(theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos());
+            let p = Vec3::new(
+                theta.sin() * phi.cos(),
+                theta.sin() * phi.sin(),
+                theta.cos(),
+            );
             v.push(vertex(p, p));
         }
     }

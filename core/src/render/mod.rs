@@ -4,6 +4,7 @@
 //! submission with one read-back, on Vulkan/GL natively (lavapipe/llvmpipe when there is no GPU) and
 //! WebGPU/WebGL2 in the browser. [`sample`] holds a deterministic scene for benchmarks.
 
+mod adapter;
 mod batch;
 mod mesh;
 mod oneshot;

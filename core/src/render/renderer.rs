@@ -2,6 +2,7 @@
 
 use std::sync::{Arc, Mutex};
 
+use super::adapter;
 use super::batch::{Batch, Instance};
 use super::mesh::{MeshLibrary, Vertex};
 use super::oneshot;
@@ -44,6 +45,8 @@ pub struct Renderer {
     indices: GrowBuffer,
     instances: GrowBuffer,
     readback: GrowBuffer,
+    /// The read-back buffer may be mapped or mapping (a cancelled or failed `render`).
+    readback_busy: bool,
     layers: Layers,
     errors: ErrorSlot,
     /// Keeps the WebGL context of the fallback adapter alive.
@@ -63,18 +66,22 @@ impl Renderer {
             )));
         }
         #[cfg(not(target_arch = "wasm32"))]
-        let adapter = native_adapter().await;
+        let adapter = adapter::native_adapter().await;
         #[cfg(target_arch = "wasm32")]
-        let (adapter, surface) = web_adapter().await;
+        let (adapter, surface) = adapter::web_adapter().await;
         let adapter = adapter.map_err(|e| {
-            Error::Render(format!("no graphics adapter (install Mesa lavapipe or llvmpipe?): {e}"))
+            Error::Render(format!(
+                "no graphics adapter (install Mesa lavapipe or llvmpipe?): {e}"
+            ))
         })?;
         let info = adapter.get_info();
         let info = format!("{} ({})", info.name, info.backend);
         let limits = adapter.limits();
         if limits.max_texture_dimension_2d < res {
             let max = limits.max_texture_dimension_2d;
-            return Err(Error::Render(format!("{info}: textures limited to {max} px")));
+            return Err(Error::Render(format!(
+                "{info}: textures limited to {max} px"
+            )));
         }
         let max_layers = limits.max_texture_array_layers.clamp(1, MAX_LAYERS);
         let (device, queue) = adapter
@@ -109,6 +116,7 @@ impl Renderer {
             indices: GrowBuffer::new("regen indices", U::INDEX | U::COPY_DST),
             instances: GrowBuffer::new("regen instances", U::VERTEX | U::COPY_DST),
             readback: GrowBuffer::new("regen read-back", U::MAP_READ | U::COPY_DST),
+            readback_busy: false,
             layers: Layers::default(),
             errors,
             device,
@@ -130,7 +138,10 @@ impl Renderer {
 
     /// Most views drawn in one submission (longer slices are split into several).
     pub fn max_batch(&self) -> usize {
-        let layout = Layout { res: self.res, count: 1 };
+        let layout = Layout {
+            res: self.res,
+            count: 1,
+        };
         let by_bytes = (MAX_READBACK / layout.readback_size()) as u32;
         self.max_layers.min(by_bytes).max(1) as usize
     }
@@ -155,17 +166,27 @@ impl Renderer {
 
     fn check_errors(&self) -> Result<()> {
         let msg = self.errors.lock().unwrap_or_else(|p| p.into_inner()).take();
-        msg.map_or(Ok(()), |m| Err(Error::Render(format!("{}: {m}", self.info))))
+        msg.map_or(Ok(()), |m| {
+            Err(Error::Render(format!("{}: {m}", self.info)))
+        })
     }
 
     async fn render_batch(&mut self, views: &[View<'_>]) -> Result<Vec<Image>> {
-        let layout = Layout { res: self.res, count: views.len() as u32 };
+        let layout = Layout {
+            res: self.res,
+            count: views.len() as u32,
+        };
         if self.meshes.trim() {
             self.uploaded = self.meshes.static_len();
         }
         self.batch.build(&mut self.meshes, views, self.res);
         self.upload();
         self.layers.reserve(&self.device, self.res, layout.count);
+        if std::mem::take(&mut self.readback_busy) {
+            if let Some(b) = self.readback.get() {
+                b.unmap();
+            }
+        }
         self.readback.reserve(&self.device, layout.readback_size());
         let missing = || Error::Render("internal: GPU resource not allocated".into());
         let readback = self.readback.get().ok_or_else(missing)?;
@@ -190,26 +211,37 @@ impl Renderer {
                     rows_per_image: Some(self.res),
                 },
             },
-            wgpu::Extent3d { width: self.res, height: self.res, depth_or_array_layers: layout.count },
+            wgpu::Extent3d {
+                width: self.res,
+                height: self.res,
+                depth_or_array_layers: layout.count,
+            },
         );
         let submission = self.queue.submit([encoder.finish()]);
 
         let size = layout.readback_size();
         let (tx, rx) = oneshot::channel();
         readback.map_async(wgpu::MapMode::Read, ..size, move |r| tx.send(r));
+        self.readback_busy = true;
         #[cfg(not(target_arch = "wasm32"))]
         self.device
-            .poll(wgpu::PollType::Wait { submission_index: Some(submission), timeout: None })
+            .poll(wgpu::PollType::Wait {
+                submission_index: Some(submission),
+                timeout: None,
+            })
             .map_err(|e| Error::Render(format!("waiting for the GPU: {e}")))?;
         #[cfg(target_arch = "wasm32")]
         let _ = submission;
-        let mapped = rx.await.ok_or_else(|| Error::Render("read-back callback dropped".into()))?;
+        let mapped = rx
+            .await
+            .ok_or_else(|| Error::Render("read-back callback dropped".into()))?;
         mapped.map_err(|e| Error::Render(format!("mapping the read-back buffer: {e}")))?;
         let images = readback
             .get_mapped_range(..size)
             .map(|bytes| layout.extract(&bytes))
             .map_err(|e| Error::Render(format!("reading the read-back buffer: {e}")));
         readback.unmap();
+        self.readback_busy = false;
         self.check_errors()?;
         images
     }
@@ -218,10 +250,16 @@ impl Renderer {
     fn upload(&mut self) {
         let m = &self.meshes;
         let vsize = std::mem::size_of::<Vertex>();
-        if self.vertices.reserve(&self.device, (m.vertices.len() * vsize) as u64) {
+        if self
+            .vertices
+            .reserve(&self.device, (m.vertices.len() * vsize) as u64)
+        {
             self.uploaded.0 = 0;
         }
-        if self.indices.reserve(&self.device, (m.indices.len() * 4) as u64) {
+        if self
+            .indices
+            .reserve(&self.device, (m.indices.len() * 4) as u64)
+        {
             self.uploaded.1 = 0;
         }
         let (v0, i0) = self.uploaded;
@@ -230,7 +268,8 @@ impl Renderer {
             self.queue.write_buffer(b, (v0 * vsize) as u64, bytes);
         }
         if let Some(b) = self.indices.get().filter(|_| i0 < m.indices.len()) {
-            self.queue.write_buffer(b, (i0 * 4) as u64, bytemuck::cast_slice(&m.indices[i0..]));
+            self.queue
+                .write_buffer(b, (i0 * 4) as u64, bytemuck::cast_slice(&m.indices[i0..]));
         }
         self.uploaded = (m.vertices.len(), m.indices.len());
         let inst: &[u8] = bytemuck::cast_slice(&self.batch.instances);
@@ -273,8 +312,11 @@ impl Renderer {
         if draws.is_empty() {
             return Ok(());
         }
-        let (Some(vb), Some(ib), Some(inst)) = (self.vertices.get(), self.indices.get(), self.instances.get())
-        else {
+        let (Some(vb), Some(ib), Some(inst)) = (
+            self.vertices.get(),
+            self.indices.get(),
+            self.instances.get(),
+        ) else {
             return Err(Error::Render("internal: mesh buffers not allocated".into()));
         };
         pass.set_pipeline(&self.pipeline);
@@ -352,63 +394,4 @@ fn pipeline(device: &wgpu::Device) -> wgpu::RenderPipeline {
         multiview_mask: None,
         cache: None,
     })
-}
-
-fn adapter_options(fallback: bool) -> wgpu::RequestAdapterOptions<'static, 'static> {
-    wgpu::RequestAdapterOptions {
-        power_preference: wgpu::PowerPreference::HighPerformance,
-        force_fallback_adapter: fallback,
-        compatible_surface: None,
-        apply_limit_buckets: false,
-    }
-}
-
-fn instance(backends: wgpu::Backends) -> wgpu::InstanceDescriptor {
-    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle().with_env();
-    desc.backends = backends;
-    desc
-}
-
-/// Vulkan (or Metal/DX12) first, GL only when those give nothing; `WGPU_BACKEND` overrides.
-#[cfg(not(target_arch = "wasm32"))]
-async fn native_adapter() -> std::result::Result<wgpu::Adapter, String> {
-    let tries = match wgpu::Backends::from_env() {
-        Some(b) => vec![b],
-        None => vec![wgpu::Backends::PRIMARY, wgpu::Backends::SECONDARY],
-    };
-    let mut last = String::from("no backend enabled");
-    for backends in tries {
-        let instance = wgpu::Instance::new(instance(backends));
-        for fallback in [false, true] {
-            match instance.request_adapter(&adapter_options(fallback)).await {
-                Ok(a) => return Ok(a),
-                Err(e) => last = format!("{backends:?}: {e}"),
-            }
-        }
-    }
-    Err(last)
-}
-
-/// WebGPU when the browser has it, else WebGL2 on a 1x1 off-screen canvas (WebGL2 needs a canvas to
-/// create an adapter; the surface keeps its context alive).
-#[cfg(target_arch = "wasm32")]
-async fn web_adapter() -> (std::result::Result<wgpu::Adapter, String>, Option<wgpu::Surface<'static>>) {
-    let desc = instance(wgpu::Backends::BROWSER_WEBGPU | wgpu::Backends::GL);
-    let instance = wgpu::util::new_instance_with_webgpu_detection(desc).await;
-    for fallback in [false, true] {
-        if let Ok(a) = instance.request_adapter(&adapter_options(fallback)).await {
-            return (Ok(a), None);
-        }
-    }
-    let canvas = match wgpu::web_sys::OffscreenCanvas::new(1, 1) {
-        Ok(c) => c,
-        Err(e) => return (Err(format!("no OffscreenCanvas: {e:?}")), None),
-    };
-    let surface = match instance.create_surface(wgpu::SurfaceTarget::OffscreenCanvas(canvas)) {
-        Ok(s) => s,
-        Err(e) => return (Err(e.to_string()), None),
-    };
-    let options = wgpu::RequestAdapterOptions { compatible_surface: Some(&surface), ..adapter_options(false) };
-    let adapter = instance.request_adapter(&options).await.map_err(|e| e.to_string());
-    (adapter, Some(surface))
 }

@@ -40,7 +40,12 @@ impl Camera {
 
     /// Perspective projection (square image, wgpu depth range 0..1).
     pub fn proj(&self) -> Mat4 {
-        glam::camera::rh::proj::directx::perspective(self.fov_y_deg.to_radians(), 1.0, self.near, self.far)
+        glam::camera::rh::proj::directx::perspective(
+            self.fov_y_deg.to_radians(),
+            1.0,
+            self.near,
+            self.far,
+        )
     }
 
     /// `proj * view`.

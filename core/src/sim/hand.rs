@@ -57,7 +57,8 @@ pub fn pinch_extent(tcp: &Pose, body_pose: &Pose, colliders: &[(Pose, SharedShap
         let aabb = shape.compute_aabb(&in_tcp.to_parry());
         let (mn, mx) = (aabb.mins, aabb.maxs);
         let overlap_x = mn.x < FINGER_HALF.x && mx.x > -FINGER_HALF.x;
-        let overlap_z = mn.z < zmax && mx.z > zmin;
+        // Parts that only graze the pads (a base plate under the fingertips) are not pinched.
+        let overlap_z = mn.z < zmax - 0.002 && mx.z > zmin + 0.002;
         let overlap_y = mn.y < half_gap && mx.y > -half_gap;
         if overlap_x && overlap_z && overlap_y {
             let (lo, hi) = (mn.y.max(-half_gap), mx.y.min(half_gap));

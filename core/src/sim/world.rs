@@ -196,6 +196,19 @@ impl World {
         })
     }
 
+    /// Whether body `name` placed at `pose` would penetrate any other body except its support and
+    /// the bodies resting on it. Used by planners.
+    pub fn body_blocked_at(&self, name: &str, pose: &Pose) -> bool {
+        let Some(i) = self.body_index(name) else { return true };
+        let b = &self.bodies[i];
+        self.bodies.iter().enumerate().any(|(j, o)| {
+            j != i
+                && b.support != Some(j)
+                && o.support != Some(i)
+                && collide::intersects(b.colliders(), pose, o.colliders(), &o.pose, PENETRATION_TOL)
+        })
+    }
+
     /// Names of the movable bodies that would lie between the fingers (gap `gap`) with the TCP at
     /// `tcp`: what closing the gripper there could pinch. Used by planners.
     pub fn between_fingers_at(&self, tcp: &Pose, gap: f32) -> Vec<&str> {

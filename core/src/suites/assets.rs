@@ -245,3 +245,55 @@ pub fn wine_rack(name: &str, pose: Pose) -> Body {
 pub fn quarter_turn() -> f32 {
     PI * 0.5
 }
+
+/// A cylinder part lying along the body's local x axis, centred at `x` on it.
+fn lying_cylinder(diameter: f32, length: f32, x: f32, color: [f32; 3]) -> Part {
+    let local = Pose::new(Vec3::new(x, 0.0, 0.0), Quat::from_rotation_y(std::f32::consts::FRAC_PI_2));
+    Part::new(Shape::cylinder(diameter, length), local, color)
+}
+
+/// A tapered convex part along local x: a ring of radius `r0` at `x0` joined to one of radius `r1`
+/// at `x1`.
+fn taper(x0: f32, r0: f32, x1: f32, r1: f32, color: [f32; 3]) -> Part {
+    let mut points = Vec::with_capacity(24);
+    for k in 0..12 {
+        let a = TAU * k as f32 / 12.0;
+        let (s, c) = a.sin_cos();
+        points.push(Vec3::new(x0, r0 * c, r0 * s));
+        points.push(Vec3::new(x1, r1 * c, r1 * s));
+    }
+    Part::new(Shape::ConvexHull { points }, Pose::IDENTITY, color)
+}
+
+/// A carrot (orange, ~0.145 long, 0.03 thick) lying on a surface at `base_z`, its long axis along
+/// the body's local x (tip at +x, green leaves at −x), rotated by `yaw`. The first part is the
+/// main cylinder, so side grasps close across it. The origin is on the axis, near the middle.
+pub fn carrot(name: &str, at: (f32, f32), yaw: f32, base_z: f32) -> Body {
+    let orange = [0.95, 0.45, 0.08];
+    let green = [0.25, 0.60, 0.15];
+    let d = 0.03;
+    let parts = vec![
+        lying_cylinder(d, 0.08, -0.01, orange),
+        taper(0.03, 0.0145, 0.075, 0.003, orange),
+        part(Shape::cuboid(0.022, 0.008, 0.008), -0.061, 0.005, 0.0, green),
+        part(Shape::cuboid(0.02, 0.008, 0.008), -0.06, -0.005, 0.002, green),
+    ];
+    Body::new(name, parts, Pose::from_xyz_yaw(at.0, at.1, base_z + d * 0.5, yaw), BodyKind::Free)
+}
+
+/// An eggplant (purple, ~0.15 long, 0.05 thick) lying on a surface at `base_z`, its long axis along
+/// the body's local x (round end at +x, green calyx and stem at −x), rotated by `yaw`. The first
+/// part is the main cylinder, so side grasps close across it.
+pub fn eggplant(name: &str, at: (f32, f32), yaw: f32, base_z: f32) -> Body {
+    let purple = [0.33, 0.10, 0.42];
+    let green = [0.30, 0.50, 0.18];
+    let d = 0.05;
+    let parts = vec![
+        lying_cylinder(d, 0.075, 0.0075, purple),
+        Part::new(Shape::Ball { radius: d * 0.5 }, Pose::from_pos(Vec3::new(0.045, 0.0, 0.0)), purple),
+        taper(-0.03, 0.024, -0.058, 0.012, purple),
+        lying_cylinder(0.026, 0.01, -0.063, green),
+        lying_cylinder(0.008, 0.014, -0.075, green),
+    ];
+    Body::new(name, parts, Pose::from_xyz_yaw(at.0, at.1, base_z + d * 0.5, yaw), BodyKind::Free)
+}

@@ -255,12 +255,12 @@ impl Expert {
                         (c + (dir * r).extend(0.0), wrap_half(phi + FRAC_PI_2), dir)
                     })
                     .collect();
-                (c, (top - 0.02).max(bottom + 0.021))
+                (c, (top - 0.02).max(bottom + 0.024))
             }
             GraspMode::Side => {
                 let (sx, sy) = horizontal_size(b);
                 let yaw = if sy <= sx { body_yaw } else { body_yaw + FRAC_PI_2 };
-                (vec![(c, wrap_half(yaw), toward)], (bottom + 0.017).max(top - 0.04))
+                (vec![(c, wrap_half(yaw), toward)], (bottom + 0.017).max(top - 0.03))
             }
         };
         let free = |p: Vec2, yaw: f32, from: f32, to: f32| {
@@ -424,32 +424,51 @@ fn corridor_top(w: &World, a: Vec3, b: Vec3, pad: f32, skip: Option<&str>) -> f3
     top
 }
 
-/// The horizontal displacement that takes body `name` out from under any body overhanging it
-/// (zero if nothing does).
+/// The shortest horizontal displacement (along an axis or a diagonal) that takes body `name` out from under any
+/// body overhanging it without running into anything; zero if nothing overhangs it.
 fn overhang_escape(w: &World, name: &str) -> Vec3 {
     let Some(b) = w.body(name) else { return Vec3::ZERO };
     let bb = b.aabb();
-    let mut shift = glam::Vec2::ZERO;
-    for o in w.bodies() {
-        let ob = o.aabb();
-        if o.name == name || ob.mins.z < bb.maxs.z - 0.002 {
-            continue;
-        }
+    let overhangs: Vec<_> = w
+        .bodies()
+        .iter()
+        .filter(|o| o.name != name && o.aabb().mins.z >= bb.maxs.z - 0.002)
+        .map(|o| o.aabb())
+        .collect();
+    let covered = |shift: Vec2| {
         let (lo, hi) = (bb.mins.truncate() + shift, bb.maxs.truncate() + shift);
-        let overlap_x = (hi.x.min(ob.maxs.x) - lo.x.max(ob.mins.x)).max(0.0);
-        let overlap_y = (hi.y.min(ob.maxs.y) - lo.y.max(ob.mins.y)).max(0.0);
-        if overlap_x <= 0.0 || overlap_y <= 0.0 {
-            continue;
+        overhangs.iter().any(|ob| lo.x < ob.maxs.x && hi.x > ob.mins.x && lo.y < ob.maxs.y && hi.y > ob.mins.y)
+    };
+    if !covered(Vec2::ZERO) {
+        return Vec3::ZERO;
+    }
+    let mut best: Option<Vec2> = None;
+    let diag = std::f32::consts::FRAC_1_SQRT_2;
+    let dirs = [
+        Vec2::X,
+        Vec2::NEG_X,
+        Vec2::Y,
+        Vec2::NEG_Y,
+        Vec2::new(diag, diag),
+        Vec2::new(diag, -diag),
+        Vec2::new(-diag, diag),
+        Vec2::new(-diag, -diag),
+    ];
+    for dir in dirs {
+        let mut d = 0.01;
+        while d < 0.25 && covered(dir * d) {
+            d += 0.01;
         }
-        // Leave along the axis with the smaller overlap, away from the overhang's centre.
-        let dc = (lo + hi) * 0.5 - (ob.mins.truncate() + ob.maxs.truncate()) * 0.5;
-        if overlap_x < overlap_y {
-            shift.x += (overlap_x + 0.01) * dc.x.signum();
-        } else {
-            shift.y += (overlap_y + 0.01) * dc.y.signum();
+        let shift = dir * (d + 0.01);
+        let path_clear = (1..=4).all(|k| {
+            let p = b.pose.pos + (shift * (k as f32 / 4.0)).extend(0.004);
+            !w.body_blocked_at(name, &crate::sim::Pose::new(p, b.pose.rot))
+        });
+        if d < 0.25 && path_clear && best.is_none_or(|s| shift.length() < s.length()) {
+            best = Some(shift);
         }
     }
-    shift.extend(0.0)
+    best.unwrap_or(Vec2::ZERO).extend(0.0)
 }
 
 /// Horizontal (body-frame x, y) size of a body's first part.

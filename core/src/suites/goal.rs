@@ -27,7 +27,7 @@ pub const INSTRUCTIONS: [&str; 10] = [
 /// Table top height (LIBERO's tabletop arena).
 pub const TABLE_Z: f32 = 0.90;
 /// Robot base x (the xArm7 is mounted closer than LIBERO's Panda at -0.66: it reaches 0.7 m).
-pub const BASE_X: f32 = -0.56;
+pub const BASE_X: f32 = -0.50;
 /// `main_table_stove_front_region` (x, y ranges).
 pub const STOVE_FRONT: ((f32, f32), (f32, f32)) = ((-0.09, -0.01), (0.17, 0.25));
 

@@ -1,0 +1,70 @@
+//! Adapter selection: hardware first, software (lavapipe, llvmpipe) as a fallback, WebGPU or WebGL2
+//! in the browser.
+
+fn adapter_options(fallback: bool) -> wgpu::RequestAdapterOptions<'static, 'static> {
+    wgpu::RequestAdapterOptions {
+        power_preference: wgpu::PowerPreference::HighPerformance,
+        force_fallback_adapter: fallback,
+        compatible_surface: None,
+        apply_limit_buckets: false,
+    }
+}
+
+fn instance(backends: wgpu::Backends) -> wgpu::InstanceDescriptor {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle().with_env();
+    desc.backends = backends;
+    desc
+}
+
+/// Vulkan (or Metal/DX12) first, GL only when those give nothing; `WGPU_BACKEND` overrides.
+#[cfg(not(target_arch = "wasm32"))]
+pub(crate) async fn native_adapter() -> std::result::Result<wgpu::Adapter, String> {
+    let tries = match wgpu::Backends::from_env() {
+        Some(b) => vec![b],
+        None => vec![wgpu::Backends::PRIMARY, wgpu::Backends::SECONDARY],
+    };
+    let mut last = String::from("no backend enabled");
+    for backends in tries {
+        let instance = wgpu::Instance::new(instance(backends));
+        for fallback in [false, true] {
+            match instance.request_adapter(&adapter_options(fallback)).await {
+                Ok(a) => return Ok(a),
+                Err(e) => last = format!("{backends:?}: {e}"),
+            }
+        }
+    }
+    Err(last)
+}
+
+/// WebGPU when the browser has it, else WebGL2 on a 1x1 off-screen canvas (WebGL2 needs a canvas to
+/// create an adapter; the surface keeps its context alive).
+#[cfg(target_arch = "wasm32")]
+pub(crate) async fn web_adapter() -> (
+    std::result::Result<wgpu::Adapter, String>,
+    Option<wgpu::Surface<'static>>,
+) {
+    let desc = instance(wgpu::Backends::BROWSER_WEBGPU | wgpu::Backends::GL);
+    let instance = wgpu::util::new_instance_with_webgpu_detection(desc).await;
+    for fallback in [false, true] {
+        if let Ok(a) = instance.request_adapter(&adapter_options(fallback)).await {
+            return (Ok(a), None);
+        }
+    }
+    let canvas = match wgpu::web_sys::OffscreenCanvas::new(1, 1) {
+        Ok(c) => c,
+        Err(e) => return (Err(format!("no OffscreenCanvas: {e:?}")), None),
+    };
+    let surface = match instance.create_surface(wgpu::SurfaceTarget::OffscreenCanvas(canvas)) {
+        Ok(s) => s,
+        Err(e) => return (Err(e.to_string()), None),
+    };
+    let options = wgpu::RequestAdapterOptions {
+        compatible_surface: Some(&surface),
+        ..adapter_options(false)
+    };
+    let adapter = instance
+        .request_adapter(&options)
+        .await
+        .map_err(|e| e.to_string());
+    (adapter, Some(surface))
+}

@@ -1,0 +1,264 @@
+//! `regen sim demos`: scripted-expert demonstrations, one MCAP file per successful run.
+//!
+//! Layout: `OUT/<suite>/task<k>/ep<iii>.mcap` (`iii` = train init index), `OUT/<suite>/summary.json`
+//! (rewritten after each task) and `OUT/<suite>/norm_stats.json` (over every kept episode of the
+//! tasks of this invocation). An episode file that already exists and reads back as this
+//! (suite, task, init, resolution) is kept, not recomputed, so an interrupted run resumes. Failed
+//! expert runs write nothing (and are simply retried, deterministically, on a rerun).
+//!
+//! Expert seeds: episode `i` of task `k` uses `mix(seed, k, i)`, so the runs do not depend on which
+//! other tasks or how many episodes are requested.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Args;
+use regen_core::data::{Episode, StatsAccumulator, read_episode, write_episode};
+use regen_core::render::Renderer;
+use regen_core::suites::{Split, Suite, Task, TaskId};
+use serde::{Deserialize, Serialize};
+
+use super::pool::{Job, Pool};
+use crate::args::{TaskList, parse_episodes, parse_noise, parse_positive, parse_res, parse_suite};
+use crate::files::{AtomicFile, ensure_writable_dir, write_atomic};
+use crate::ui::Ui;
+
+/// `regen sim demos`.
+#[derive(Debug, Args)]
+pub struct DemosArgs {
+    /// Suite: object, goal, spatial or kitchen.
+    #[arg(long, value_parser = parse_suite)]
+    suite: Suite,
+    /// Tasks: `all`, a range `0-9`, a list `0,3,5` or a mix `0-3,7`.
+    #[arg(long, default_value = "all")]
+    tasks: TaskList,
+    /// Expert attempts per task: train init states 0..episodes (at most 50).
+    #[arg(long, default_value_t = 50, value_parser = parse_episodes)]
+    episodes: usize,
+    /// Image side in pixels (16..=512).
+    #[arg(long, default_value_t = 64, value_parser = parse_res)]
+    res: u32,
+    /// Base seed of the experts' noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Expert noise scale (0 = deterministic, 1 = default).
+    #[arg(long, default_value_t = 1.0, value_parser = parse_noise)]
+    noise: f32,
+    /// Physics worker threads (default: CPU cores - 1, at least 1; rendering runs on the main thread).
+    #[arg(long, value_parser = parse_positive)]
+    threads: Option<usize>,
+    /// Output directory (the suite's folder is created inside it).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// Per-task outcome in `summary.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TaskSummary {
+    /// Task id.
+    pub task: usize,
+    /// Its instruction.
+    pub instruction: String,
+    /// Expert runs (init states tried).
+    pub attempts: usize,
+    /// Successful runs (episode files kept).
+    pub successes: usize,
+    /// `successes / attempts`.
+    pub success_rate: f64,
+    /// Mean length of the successful episodes, steps (`null` without one).
+    pub mean_steps: Option<f64>,
+}
+
+/// `summary.json`, also what `--json` prints.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DemosSummary {
+    /// Suite name.
+    pub suite: String,
+    /// Image side.
+    pub res: u32,
+    /// Attempts per task requested.
+    pub episodes: usize,
+    /// Base expert seed.
+    pub seed: u64,
+    /// Expert noise scale.
+    pub noise: f32,
+    /// One entry per task, in the order requested.
+    pub tasks: Vec<TaskSummary>,
+}
+
+/// What to do for one (task, init) slot.
+enum Slot {
+    /// A valid episode file exists: its number of steps.
+    Kept(usize),
+    /// Run job `j` of the pool.
+    Run(usize),
+}
+
+/// splitmix64 finaliser.
+fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The expert seed of episode `index` of task `task`.
+pub fn expert_seed(seed: u64, task: usize, index: usize) -> u64 {
+    mix(seed ^ mix(((task as u64) << 32) | index as u64))
+}
+
+/// `OUT/<suite>/task<k>/ep<iii>.mcap`.
+fn episode_path(root: &Path, task: usize, index: usize) -> PathBuf {
+    root.join(format!("task{task}")).join(format!("ep{index:03}.mcap"))
+}
+
+/// The episode at `path` if it reads back as the successful demo of (task, index) at `res`.
+fn load_existing(path: &Path, task: &Task, index: usize, res: u32) -> Option<Episode> {
+    let ep = read_episode(&std::fs::read(path).ok()?).ok()?;
+    let m = &ep.meta;
+    let same = m.suite == task.suite.name() && m.task == task.id && m.init_id == Some(index as u64);
+    let sized = ep.steps.first().is_some_and(|s| s.obs.agentview.width == res);
+    (same && sized && m.success).then_some(ep)
+}
+
+/// Runs `regen sim demos`.
+pub fn run(a: DemosArgs, ui: &Ui) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let tasks = a.tasks.resolve(a.suite)?;
+    let root = a.out.join(a.suite.name());
+    ensure_writable_dir(&root)?;
+    for t in &tasks {
+        ensure_writable_dir(&root.join(format!("task{}", t.id)))?;
+    }
+
+    // Plan: keep valid files, queue the rest for the physics workers.
+    let mut stats = StatsAccumulator::new();
+    let mut jobs = Vec::new();
+    let mut plan: Vec<Vec<Slot>> = Vec::new();
+    for t in &tasks {
+        let mut slots = Vec::with_capacity(a.episodes);
+        for i in 0..a.episodes {
+            let path = episode_path(&root, t.id, i);
+            match load_existing(&path, t, i, a.res) {
+                Some(ep) => {
+                    stats.push_episode(&ep);
+                    slots.push(Slot::Kept(ep.steps.len()));
+                }
+                None => {
+                    let init = a.suite.init_state(TaskId(t.id), Split::Train, i)?;
+                    let seed = expert_seed(a.seed, t.id, i);
+                    let max_steps = a.suite.step_budget();
+                    slots.push(Slot::Run(jobs.len()));
+                    jobs.push(Job { task: t.clone(), init, max_steps, noise: a.noise, seed });
+                }
+            }
+        }
+        plan.push(slots);
+    }
+
+    let threads = a.threads.unwrap_or_else(|| {
+        std::thread::available_parallelism().map_or(1, |n| n.get().saturating_sub(1)).max(1)
+    });
+    let mut summary = DemosSummary {
+        suite: a.suite.name().into(),
+        res: a.res,
+        episodes: a.episodes,
+        seed: a.seed,
+        noise: a.noise,
+        tasks: Vec::new(),
+    };
+    let pb = ui.progress((tasks.len() * a.episodes) as u64, "demos");
+    let mut renderer: Option<Renderer> = None;
+    let mut failed = Vec::new();
+    let mut resumed_total = 0;
+    let pool = Pool::new(&jobs);
+    std::thread::scope(|scope| -> anyhow::Result<()> {
+        let mut runs = pool.start(scope, threads);
+        for (t, slots) in tasks.iter().zip(&plan) {
+            pb.set_message(format!("task {}", t.id));
+            let (mut successes, mut steps, mut resumed) = (0, 0, 0);
+            for (i, slot) in slots.iter().enumerate() {
+                match *slot {
+                    Slot::Kept(n) => {
+                        (successes, steps, resumed) = (successes + 1, steps + n, resumed + 1);
+                    }
+                    Slot::Run(j) => {
+                        let run = runs.get(j).context("a physics worker stopped")?;
+                        if run.success {
+                            let n = run.len();
+                            if renderer.is_none() {
+                                let r = pollster::block_on(Renderer::new(a.res))
+                                    .context("cannot start the renderer")?;
+                                renderer = Some(r);
+                            }
+                            let r = renderer.as_mut().context("renderer missing")?;
+                            let ep = pollster::block_on(run.into_episode(t, r))
+                                .with_context(|| format!("rendering task {} episode {i}", t.id))?;
+                            stats.push_episode(&ep);
+                            let path = episode_path(&root, t.id, i);
+                            let mut file = AtomicFile::create(&path)?;
+                            write_episode(file.writer(), &ep)
+                                .with_context(|| format!("writing {}", path.display()))?;
+                            file.commit()?;
+                            (successes, steps) = (successes + 1, steps + n);
+                        } else {
+                            failed.push((t.id, i));
+                        }
+                    }
+                }
+                pb.inc(1);
+            }
+            resumed_total += resumed;
+            let entry = TaskSummary {
+                task: t.id,
+                instruction: t.instruction.to_string(),
+                attempts: slots.len(),
+                successes,
+                success_rate: successes as f64 / slots.len().max(1) as f64,
+                mean_steps: (successes > 0).then(|| steps as f64 / successes as f64),
+            };
+            ui.line(Some(&pb), &task_line(&entry, resumed));
+            summary.tasks.push(entry);
+            write_atomic(&root.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
+        }
+        Ok(())
+    })?;
+    pb.finish_and_clear();
+
+    if stats.is_empty() {
+        ui.notice(None, "no successful episode: norm_stats.json not written");
+    } else {
+        let norm = stats.finish().context("normalisation stats")?;
+        write_atomic(&root.join("norm_stats.json"), norm.to_json()?.as_bytes())?;
+    }
+    if !failed.is_empty() {
+        let list: Vec<String> = failed.iter().take(20).map(|(t, i)| format!("task{t}/ep{i:03}")).collect();
+        let more = if failed.len() > 20 { ", ..." } else { "" };
+        let n = failed.len();
+        ui.notice(None, &format!("{n} expert runs failed (no episode written): {}{more}", list.join(", ")));
+    }
+    ui.result(&summary, || {
+        let kept: usize = summary.tasks.iter().map(|t| t.successes).sum();
+        let secs = started.elapsed().as_secs_f64();
+        ui.line(None, &format!(
+            "{kept} episodes in {} ({resumed_total} resumed, {} failed) in {secs:.1} s",
+            root.display(),
+            failed.len()
+        ));
+    })
+}
+
+/// The human line of one task.
+fn task_line(t: &TaskSummary, resumed: usize) -> String {
+    let steps = t.mean_steps.map_or("-".into(), |s| format!("{s:.0}"));
+    let resumed = if resumed > 0 { format!(", {resumed} resumed") } else { String::new() };
+    format!(
+        "task {:>2}  {:>2}/{:<2} ok ({:>3.0}%)  mean {steps:>3} steps{resumed}  {}",
+        t.task,
+        t.successes,
+        t.attempts,
+        100.0 * t.success_rate,
+        t.instruction
+    )
+}
