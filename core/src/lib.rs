@@ -24,3 +24,5 @@ pub mod sim;
 pub mod suites;
 
 pub use error::{Error, Result};
+/// The maths crate of every public type (re-exported so callers use the same version).
+pub use glam;

@@ -17,11 +17,6 @@ impl fmt::Display for BadInput {
 
 impl std::error::Error for BadInput {}
 
-/// `Err(BadInput(msg))` as an [`anyhow::Error`].
-pub fn bad_input<T>(msg: impl Into<String>) -> anyhow::Result<T> {
-    Err(BadInput(msg.into()).into())
-}
-
 /// Exit code for an error: 2 when any cause is a [`BadInput`] or a regen-core argument error
 /// (unknown suite, task or init state out of range, invalid argument), else 1.
 pub fn exit_code(err: &anyhow::Error) -> i32 {

@@ -15,7 +15,7 @@ use clap::Parser;
 
 /// ReGen: continual imitation learning with World Action Models.
 #[derive(Debug, Parser)]
-#[command(name = "regen", version, about, propagate_version = true)]
+#[command(name = "regen", version, propagate_version = true)]
 struct Cli {
     /// Print a machine-readable JSON summary on stdout (implies no progress bars).
     #[arg(long, global = true)]

@@ -37,19 +37,27 @@ pub(crate) async fn native_adapter() -> std::result::Result<wgpu::Adapter, Strin
 }
 
 /// WebGPU when the browser has it, else WebGL2 on a 1x1 off-screen canvas (WebGL2 needs a canvas to
-/// create an adapter; the surface keeps its context alive).
+/// create an adapter; the surface keeps its context alive). WebGL fences auto-finish so that
+/// `device.poll` after a submission delivers the read-back callback.
 #[cfg(target_arch = "wasm32")]
 pub(crate) async fn web_adapter() -> (
     std::result::Result<wgpu::Adapter, String>,
     Option<wgpu::Surface<'static>>,
 ) {
-    let desc = instance(wgpu::Backends::BROWSER_WEBGPU | wgpu::Backends::GL);
-    let instance = wgpu::util::new_instance_with_webgpu_detection(desc).await;
+    let web = |backends| {
+        let mut desc = instance(backends);
+        desc.backend_options.gl.fence_behavior = wgpu::GlFenceBehavior::AutoFinish;
+        desc
+    };
+    let first = web(wgpu::Backends::BROWSER_WEBGPU | wgpu::Backends::GL);
+    let instance = wgpu::util::new_instance_with_webgpu_detection(first).await;
     for fallback in [false, true] {
         if let Ok(a) = instance.request_adapter(&adapter_options(fallback)).await {
             return (Ok(a), None);
         }
     }
+    // navigator.gpu may exist without a usable adapter: retry on a WebGL-only instance.
+    let instance = wgpu::Instance::new(web(wgpu::Backends::GL));
     let canvas = match wgpu::web_sys::OffscreenCanvas::new(1, 1) {
         Ok(c) => c,
         Err(e) => return (Err(format!("no OffscreenCanvas: {e:?}")), None),

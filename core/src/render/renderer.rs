@@ -223,15 +223,14 @@ impl Renderer {
         let (tx, rx) = oneshot::channel();
         readback.map_async(wgpu::MapMode::Read, ..size, move |r| tx.send(r));
         self.readback_busy = true;
-        #[cfg(not(target_arch = "wasm32"))]
+        // Native: blocks until the copy is done and runs the callback. WebGPU: no effect (the
+        // browser calls back). WebGL: fences auto-finish, so this runs the callback.
         self.device
             .poll(wgpu::PollType::Wait {
                 submission_index: Some(submission),
                 timeout: None,
             })
             .map_err(|e| Error::Render(format!("waiting for the GPU: {e}")))?;
-        #[cfg(target_arch = "wasm32")]
-        let _ = submission;
         let mapped = rx
             .await
             .ok_or_else(|| Error::Render("read-back callback dropped".into()))?;

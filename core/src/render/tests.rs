@@ -278,21 +278,3 @@ fn bench_frames_per_second() {
         );
     }
 }
-
-#[test]
-#[ignore]
-fn tmp_dump() {
-    let scene = sample_scene(40);
-    for res in [64u32, 256] {
-        let mut r = renderer(res);
-        let views: Vec<View> = (0..4).map(|i| View { primitives: &scene, camera: orbit_camera(i, 4) }).collect();
-        let imgs = r.render_blocking(&views).unwrap();
-        let mut row = imgs[0].clone();
-        for im in &imgs[1..] {
-            row = row.hconcat(im);
-        }
-        let mut out = format!("P6\n{} {}\n255\n", row.width, row.height).into_bytes();
-        out.extend_from_slice(&row.data);
-        std::fs::write(format!("/tmp/regen_{res}.ppm"), out).unwrap();
-    }
-}

@@ -18,6 +18,8 @@ pub const PENETRATION_TOL: f32 = 1e-3;
 pub const CONTACT_DIST: f32 = 2e-3;
 /// Largest fall per control step of a released object (metres).
 pub const MAX_FALL: f32 = 0.05;
+/// Height from which downward casts start (finds contacts that are exactly touching).
+const LIFT_EPS: f32 = 2e-3;
 /// Slip distance: a grasped handle farther than this from the TCP is released.
 const SLIP_DIST: f32 = 0.03;
 
@@ -536,7 +538,11 @@ impl World {
             if j == i || o.support == Some(i) {
                 continue;
             }
-            let d = collide::cast(b.colliders(), &b.pose, -Vec3::Z, o.colliders(), &o.pose, best + 1e-4);
+            // Cast from a little above so that resting (exactly touching) contacts are found.
+            let raised = Pose::new(b.pose.pos + Vec3::Z * LIFT_EPS, b.pose.rot);
+            let d = collide::cast(b.colliders(), &raised, -Vec3::Z, o.colliders(), &o.pose, best + LIFT_EPS + 1e-4)
+                - LIFT_EPS;
+            let d = d.max(0.0);
             if d <= best + 1e-5 && d < max {
                 if d < best || support.is_none() {
                     support = Some(j);

@@ -52,7 +52,13 @@ const BASKET_AT: (f32, f32) = (0.0, 0.26);
 const TARGET_AT: (f32, f32) = (-0.12, -0.24);
 /// Distractor region centres; in the swapped tasks the target takes the first and the first
 /// distractor takes [`TARGET_AT`].
-const OTHERS_AT: [(f32, f32); 5] = [(0.05, -0.10), (-0.15, 0.06), (0.10, -0.20), (0.15, 0.03), (-0.20, -0.08)];
+const OTHERS_AT: [(f32, f32); 5] = [
+    (0.05, -0.10),
+    (-0.15, 0.06),
+    (0.10, -0.20),
+    (0.15, 0.03),
+    (-0.20, -0.08),
+];
 /// Tasks whose target starts at `OTHERS_AT[0]` (bbq sauce, cream cheese, orange juice, salad
 /// dressing, tomato sauce).
 const SWAPPED: [usize; 5] = [1, 2, 3, 5, 9];
@@ -76,16 +82,66 @@ struct Item {
 
 /// The ten items, in task order.
 const ITEMS: [Item; 10] = [
-    Item { name: "alphabet_soup_1", form: Form::Can(0.062, 0.076), body: [0.92, 0.86, 0.70], cap: [0.80, 0.10, 0.08] },
-    Item { name: "cream_cheese_1", form: Form::Box(0.081, 0.043, 0.018), body: [0.55, 0.75, 0.95], cap: [0.85, 0.9, 0.98] },
-    Item { name: "salad_dressing_1", form: Form::Box(0.053, 0.036, 0.146), body: [0.45, 0.70, 0.20], cap: [0.95, 0.95, 0.9] },
-    Item { name: "bbq_sauce_1", form: Form::Box(0.047, 0.029, 0.107), body: [0.16, 0.11, 0.09], cap: [0.75, 0.35, 0.10] },
-    Item { name: "ketchup_1", form: Form::Box(0.056, 0.037, 0.146), body: [0.82, 0.07, 0.05], cap: [0.95, 0.95, 0.95] },
-    Item { name: "tomato_sauce_1", form: Form::Can(0.062, 0.076), body: [0.90, 0.32, 0.15], cap: [0.20, 0.50, 0.20] },
-    Item { name: "butter_1", form: Form::Box(0.076, 0.040, 0.017), body: [0.96, 0.86, 0.30], cap: [0.98, 0.95, 0.75] },
-    Item { name: "milk_1", form: Form::Box(0.053, 0.053, 0.131), body: [0.96, 0.96, 0.96], cap: [0.20, 0.35, 0.80] },
-    Item { name: "chocolate_pudding_1", form: Form::Box(0.080, 0.046, 0.027), body: [0.40, 0.22, 0.10], cap: [0.60, 0.40, 0.25] },
-    Item { name: "orange_juice_1", form: Form::Box(0.053, 0.053, 0.131), body: [0.98, 0.55, 0.10], cap: [0.30, 0.65, 0.20] },
+    Item {
+        name: "alphabet_soup_1",
+        form: Form::Can(0.062, 0.076),
+        body: [0.92, 0.86, 0.70],
+        cap: [0.80, 0.10, 0.08],
+    },
+    Item {
+        name: "cream_cheese_1",
+        form: Form::Box(0.081, 0.043, 0.018),
+        body: [0.55, 0.75, 0.95],
+        cap: [0.85, 0.9, 0.98],
+    },
+    Item {
+        name: "salad_dressing_1",
+        form: Form::Box(0.053, 0.036, 0.146),
+        body: [0.45, 0.70, 0.20],
+        cap: [0.95, 0.95, 0.9],
+    },
+    Item {
+        name: "bbq_sauce_1",
+        form: Form::Box(0.047, 0.029, 0.107),
+        body: [0.16, 0.11, 0.09],
+        cap: [0.75, 0.35, 0.10],
+    },
+    Item {
+        name: "ketchup_1",
+        form: Form::Box(0.056, 0.037, 0.146),
+        body: [0.82, 0.07, 0.05],
+        cap: [0.95, 0.95, 0.95],
+    },
+    Item {
+        name: "tomato_sauce_1",
+        form: Form::Can(0.062, 0.076),
+        body: [0.90, 0.32, 0.15],
+        cap: [0.20, 0.50, 0.20],
+    },
+    Item {
+        name: "butter_1",
+        form: Form::Box(0.076, 0.040, 0.017),
+        body: [0.96, 0.86, 0.30],
+        cap: [0.98, 0.95, 0.75],
+    },
+    Item {
+        name: "milk_1",
+        form: Form::Box(0.053, 0.053, 0.131),
+        body: [0.96, 0.96, 0.96],
+        cap: [0.20, 0.35, 0.80],
+    },
+    Item {
+        name: "chocolate_pudding_1",
+        form: Form::Box(0.080, 0.046, 0.027),
+        body: [0.40, 0.22, 0.10],
+        cap: [0.60, 0.40, 0.25],
+    },
+    Item {
+        name: "orange_juice_1",
+        form: Form::Box(0.053, 0.053, 0.131),
+        body: [0.98, 0.55, 0.10],
+        cap: [0.30, 0.65, 0.20],
+    },
 ];
 
 /// The body name of task `id`'s target.
@@ -95,7 +151,11 @@ pub fn target(id: usize) -> &'static str {
 
 /// The goal of task `id`: the target in the basket's `contain_region`.
 pub fn goal(id: usize) -> Vec<Predicate> {
-    vec![Predicate::In(target(id).into(), BASKET.into(), "contain_region".into())]
+    vec![Predicate::In(
+        target(id).into(),
+        BASKET.into(),
+        "contain_region".into(),
+    )]
 }
 
 /// An item body standing on `base_z` at `at`: a main part and a cap band on top (a lid, a carton
@@ -107,14 +167,30 @@ fn item(it: &Item, at: (f32, f32), base_z: f32) -> Body {
     };
     let cap_h = (h * 0.18).min(0.02);
     let (main, cap) = match it.form {
-        Form::Box(sx, sy, _) => (Shape::cuboid(sx, sy, h - cap_h), Shape::cuboid(sx, sy, cap_h)),
+        Form::Box(sx, sy, _) => (
+            Shape::cuboid(sx, sy, h - cap_h),
+            Shape::cuboid(sx, sy, cap_h),
+        ),
         Form::Can(d, _) => (Shape::cylinder(d, h - cap_h), Shape::cylinder(d, cap_h)),
     };
     let parts = vec![
-        Part::new(main, Pose::from_pos(Vec3::new(0.0, 0.0, -cap_h * 0.5)), it.body),
-        Part::new(cap, Pose::from_pos(Vec3::new(0.0, 0.0, h * 0.5 - cap_h * 0.5)), it.cap),
+        Part::new(
+            main,
+            Pose::from_pos(Vec3::new(0.0, 0.0, -cap_h * 0.5)),
+            it.body,
+        ),
+        Part::new(
+            cap,
+            Pose::from_pos(Vec3::new(0.0, 0.0, h * 0.5 - cap_h * 0.5)),
+            it.cap,
+        ),
     ];
-    Body::new(it.name, parts, Pose::from_xyz_yaw(at.0, at.1, base_z + h * 0.5, yaw), BodyKind::Free)
+    Body::new(
+        it.name,
+        parts,
+        Pose::from_xyz_yaw(at.0, at.1, base_z + h * 0.5, yaw),
+        BodyKind::Free,
+    )
 }
 
 /// The five distractors of task `id`: the items after the target in task order.
@@ -131,8 +207,20 @@ pub fn scene(id: usize, rng: &mut ChaCha8Rng) -> Scene {
     let id = id.min(ITEMS.len() - 1);
     let z = FLOOR_Z;
     let mut j = |c: (f32, f32), s: f32| (c.0 + jitter(rng, s), c.1 + jitter(rng, s));
-    let mut bodies = vec![assets::slab("floor", (0.0, 0.0), (2.4, 2.4, 0.05), z, color::FLOOR)];
-    bodies.push(assets::basket(BASKET, BASKET_SIZE, j(BASKET_AT, 0.015), z, [0.62, 0.45, 0.25]));
+    let mut bodies = vec![assets::slab(
+        "floor",
+        (0.0, 0.0),
+        (2.4, 2.4, 0.05),
+        z,
+        color::FLOOR,
+    )];
+    bodies.push(assets::basket(
+        BASKET,
+        BASKET_SIZE,
+        j(BASKET_AT, 0.015),
+        z,
+        [0.62, 0.45, 0.25],
+    ));
     let mut regions = OTHERS_AT;
     let target_at = if SWAPPED.contains(&id) {
         regions[0] = TARGET_AT;
@@ -144,7 +232,12 @@ pub fn scene(id: usize, rng: &mut ChaCha8Rng) -> Scene {
     for (k, d) in distractors(id).iter().enumerate() {
         bodies.push(item(&ITEMS[*d], j(regions[k], 0.01), z));
     }
-    Scene { bodies, robot_base: Pose::from_pos(Vec3::new(BASE_X, 0.0, z)), surface_z: z, joint_noise: 0.03 }
+    Scene {
+        bodies,
+        robot_base: Pose::from_pos(Vec3::new(BASE_X, 0.0, z)),
+        surface_z: z,
+        joint_noise: 0.03,
+    }
 }
 
 /// The scripted plan of task `id` on `w`: pick the target from the side, lower it onto the
@@ -158,11 +251,27 @@ pub fn plan(id: usize, w: &World) -> Vec<Skill> {
             let bb = b.aabb();
             (b.pose.pos, bb.mins.z + BASKET_FLOOR, bb.maxs.z)
         })
-        .unwrap_or((Vec3::new(BASKET_AT.0, BASKET_AT.1, z), z + BASKET_FLOOR, z + BASKET_SIZE.2));
-    let half_h = w.body(name).map(|b| b.pose.pos.z - b.aabb().mins.z).unwrap_or(0.0);
+        .unwrap_or((
+            Vec3::new(BASKET_AT.0, BASKET_AT.1, z),
+            z + BASKET_FLOOR,
+            z + BASKET_SIZE.2,
+        ));
+    let half_h = w
+        .body(name)
+        .map(|b| b.pose.pos.z - b.aabb().mins.z)
+        .unwrap_or(0.0);
     vec![
-        Skill::Pick { body: name.into(), mode: GraspMode::Side, lift: 0.06 },
-        Skill::Place { center: Vec3::new(centre.x, centre.y, floor + half_h + 0.003), clear_z: top + 0.02 },
-        Skill::Retreat { to: Vec3::new(BASE_X + 0.42, 0.0, z + 0.30) },
+        Skill::Pick {
+            body: name.into(),
+            mode: GraspMode::Side,
+            lift: 0.06,
+        },
+        Skill::Place {
+            center: Vec3::new(centre.x, centre.y, floor + half_h + 0.003),
+            clear_z: top + 0.02,
+        },
+        Skill::Retreat {
+            to: Vec3::new(BASE_X + 0.42, 0.0, z + 0.30),
+        },
     ]
 }

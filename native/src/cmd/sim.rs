@@ -1,6 +1,7 @@
 //! `regen sim ...`: recording expert demonstrations and rendering single frames.
 
 mod demos;
+mod pool;
 
 use std::path::PathBuf;
 
