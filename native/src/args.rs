@@ -42,7 +42,9 @@ pub fn parse_episodes(s: &str) -> Result<usize, String> {
     let max = regen_core::suites::TRAIN_INITS;
     match s.parse::<usize>() {
         Ok(v) if (1..=max).contains(&v) => Ok(v),
-        Ok(v) => Err(format!("{v} episodes requested, but each task has {max} train init states (1..={max})")),
+        Ok(v) => {
+            Err(format!("{v} episodes requested, but each task has {max} train init states (1..={max})"))
+        }
         Err(_) => Err(format!("`{s}` is not a number of episodes")),
     }
 }

@@ -39,7 +39,9 @@ impl AtomicFile {
     /// Flushes, syncs and renames the temporary file onto the final path.
     pub fn commit(mut self) -> anyhow::Result<()> {
         let writer = self.writer.take().expect("AtomicFile committed twice");
-        let file = writer.into_inner().map_err(|e| e.into_error())
+        let file = writer
+            .into_inner()
+            .map_err(|e| e.into_error())
             .with_context(|| format!("cannot write {}", self.tmp.display()))?;
         file.sync_all().with_context(|| format!("cannot sync {}", self.tmp.display()))?;
         drop(file);

@@ -40,10 +40,8 @@ pub(crate) async fn native_adapter() -> std::result::Result<wgpu::Adapter, Strin
 /// create an adapter; the surface keeps its context alive). WebGL fences auto-finish so that
 /// `device.poll` after a submission delivers the read-back callback.
 #[cfg(target_arch = "wasm32")]
-pub(crate) async fn web_adapter() -> (
-    std::result::Result<wgpu::Adapter, String>,
-    Option<wgpu::Surface<'static>>,
-) {
+pub(crate) async fn web_adapter()
+-> (std::result::Result<wgpu::Adapter, String>, Option<wgpu::Surface<'static>>) {
     let web = |backends| {
         let mut desc = instance(backends);
         desc.backend_options.gl.fence_behavior = wgpu::GlFenceBehavior::AutoFinish;
@@ -66,13 +64,8 @@ pub(crate) async fn web_adapter() -> (
         Ok(s) => s,
         Err(e) => return (Err(e.to_string()), None),
     };
-    let options = wgpu::RequestAdapterOptions {
-        compatible_surface: Some(&surface),
-        ..adapter_options(false)
-    };
-    let adapter = instance
-        .request_adapter(&options)
-        .await
-        .map_err(|e| e.to_string());
+    let options =
+        wgpu::RequestAdapterOptions { compatible_surface: Some(&surface), ..adapter_options(false) };
+    let adapter = instance.request_adapter(&options).await.map_err(|e| e.to_string());
     (adapter, Some(surface))
 }

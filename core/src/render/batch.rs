@@ -58,10 +58,7 @@ impl Batch {
                 let in_view = self.draws.len() > first_draw;
                 match self.draws.last_mut() {
                     Some(d) if in_view && d.mesh == *mesh => d.instances.end = at + 1,
-                    _ => self.draws.push(Draw {
-                        mesh: *mesh,
-                        instances: at..at + 1,
-                    }),
+                    _ => self.draws.push(Draw { mesh: *mesh, instances: at..at + 1 }),
                 }
                 self.instances.push(*inst);
             }
@@ -71,23 +68,12 @@ impl Batch {
 }
 
 /// The mesh id and the local scale of a primitive's unit mesh; `None` for a degenerate hull.
-fn mesh_of(
-    meshes: &mut MeshLibrary,
-    p: &Primitive,
-    camera: &Camera,
-    focal: f32,
-) -> Option<(usize, Vec3)> {
+fn mesh_of(meshes: &mut MeshLibrary, p: &Primitive, camera: &Camera, focal: f32) -> Option<(usize, Vec3)> {
     Some(match &p.shape {
         Shape::Cuboid { half } => (CUBE, half.abs()),
-        Shape::Cylinder {
-            half_height,
-            radius,
-        } => {
+        Shape::Cylinder { half_height, radius } => {
             let (r, h) = (radius.abs(), half_height.abs());
-            (
-                CYLINDER[lod(camera, focal, p.pose.pos, r, r.max(h))],
-                Vec3::new(r, r, h),
-            )
+            (CYLINDER[lod(camera, focal, p.pose.pos, r, r.max(h))], Vec3::new(r, r, h))
         }
         Shape::Ball { radius } => {
             let r = radius.abs();
@@ -116,18 +102,11 @@ fn instance(view_proj: Mat4, p: &Primitive, scale: Vec3) -> Instance {
     let model = Mat4::from_scale_rotation_translation(scale, p.pose.rot, p.pose.pos);
     let mvp = view_proj * model;
     // Inverse-transpose of R*S is R*S^-1 (the shader renormalises).
-    let inv = Vec3::new(
-        safe_recip(scale.x),
-        safe_recip(scale.y),
-        safe_recip(scale.z),
-    );
+    let inv = Vec3::new(safe_recip(scale.x), safe_recip(scale.y), safe_recip(scale.z));
     let normal = Mat3::from_quat(p.pose.rot) * Mat3::from_diagonal(inv);
     let mut out = [0.0; 28];
     out[..16].copy_from_slice(&mvp.to_cols_array());
-    for (k, col) in [normal.x_axis, normal.y_axis, normal.z_axis]
-        .iter()
-        .enumerate()
-    {
+    for (k, col) in [normal.x_axis, normal.y_axis, normal.z_axis].iter().enumerate() {
         out[16 + 4 * k..19 + 4 * k].copy_from_slice(&col.to_array());
         out[19 + 4 * k] = p.color[k].clamp(0.0, 1.0);
     }
@@ -150,11 +129,7 @@ mod tests {
             pose: Pose::from_pos(Vec3::new(x, 0.0, 0.0)),
             color: [1.0, 0.0, 0.0],
         };
-        let ball = Primitive {
-            shape: Shape::Ball { radius: 0.1 },
-            pose: Pose::IDENTITY,
-            color: [0.0; 3],
-        };
+        let ball = Primitive { shape: Shape::Ball { radius: 0.1 }, pose: Pose::IDENTITY, color: [0.0; 3] };
         let prims = [cube(0.0), ball.clone(), cube(1.0)];
         let camera = Camera {
             eye: Vec3::new(1.0, 0.0, 0.0),
@@ -164,16 +139,7 @@ mod tests {
             near: 0.01,
             far: 10.0,
         };
-        let views = [
-            View {
-                primitives: &prims,
-                camera,
-            },
-            View {
-                primitives: &prims[1..2],
-                camera,
-            },
-        ];
+        let views = [View { primitives: &prims, camera }, View { primitives: &prims[1..2], camera }];
         let mut meshes = MeshLibrary::new();
         let mut batch = Batch::default();
         batch.build(&mut meshes, &views, 64);
@@ -181,18 +147,9 @@ mod tests {
         assert_eq!(
             batch.draws,
             vec![
-                Draw {
-                    mesh: CUBE,
-                    instances: 0..2
-                },
-                Draw {
-                    mesh: SPHERE[1],
-                    instances: 2..3
-                },
-                Draw {
-                    mesh: SPHERE[1],
-                    instances: 3..4
-                },
+                Draw { mesh: CUBE, instances: 0..2 },
+                Draw { mesh: SPHERE[1], instances: 2..3 },
+                Draw { mesh: SPHERE[1], instances: 3..4 },
             ]
         );
         assert_eq!(batch.view_draws, vec![0..2, 2..3]);

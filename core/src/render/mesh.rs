@@ -108,18 +108,12 @@ impl MeshLibrary {
             p.to_array().map(f32::to_bits).hash(&mut hasher);
         }
         let key = hasher.finish();
-        let cached = self
-            .hulls
-            .get(&key)
-            .and_then(|b| b.iter().find(|(pts, _)| pts.as_slice() == points));
+        let cached = self.hulls.get(&key).and_then(|b| b.iter().find(|(pts, _)| pts.as_slice() == points));
         if let Some((_, id)) = cached {
             return *id;
         }
         let id = hull_mesh(points).map(|(v, i)| self.push(&v, &i));
-        self.hulls
-            .entry(key)
-            .or_default()
-            .push((points.to_vec(), id));
+        self.hulls.entry(key).or_default().push((points.to_vec(), id));
         id
     }
 
@@ -208,11 +202,7 @@ pub(crate) fn unit_sphere(segments: u32, rings: u32) -> (Vec<Vertex>, Vec<u32>) 
         let theta = PI * r as f32 / rings as f32; // 0 at the north pole (+z)
         for s in 0..=segments {
             let phi = TAU * s as f32 / segments as f32;
-            let p = Vec3::new(
-                theta.sin() * phi.cos(),
-                theta.sin() * phi.sin(),
-                theta.cos(),
-            );
+            let p = Vec3::new(theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos());
             v.push(vertex(p, p));
         }
     }

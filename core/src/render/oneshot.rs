@@ -14,9 +14,7 @@ struct Slot<T> {
 type Shared<T> = Arc<Mutex<Slot<T>>>;
 
 fn lock<T>(shared: &Shared<T>) -> MutexGuard<'_, Slot<T>> {
-    shared
-        .lock()
-        .unwrap_or_else(|poisoned| poisoned.into_inner())
+    shared.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 /// The sending half; dropping it unsent resolves the receiver to `None`.
@@ -27,11 +25,7 @@ pub(crate) struct Receiver<T>(Shared<T>);
 
 /// A connected sender/receiver pair.
 pub(crate) fn channel<T>() -> (Sender<T>, Receiver<T>) {
-    let shared = Arc::new(Mutex::new(Slot {
-        value: None,
-        closed: false,
-        waker: None,
-    }));
+    let shared = Arc::new(Mutex::new(Slot { value: None, closed: false, waker: None }));
     (Sender(Some(shared.clone())), Receiver(shared))
 }
 

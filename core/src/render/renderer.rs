@@ -70,18 +70,14 @@ impl Renderer {
         #[cfg(target_arch = "wasm32")]
         let (adapter, surface) = adapter::web_adapter().await;
         let adapter = adapter.map_err(|e| {
-            Error::Render(format!(
-                "no graphics adapter (install Mesa lavapipe or llvmpipe?): {e}"
-            ))
+            Error::Render(format!("no graphics adapter (install Mesa lavapipe or llvmpipe?): {e}"))
         })?;
         let info = adapter.get_info();
         let info = format!("{} ({})", info.name, info.backend);
         let limits = adapter.limits();
         if limits.max_texture_dimension_2d < res {
             let max = limits.max_texture_dimension_2d;
-            return Err(Error::Render(format!(
-                "{info}: textures limited to {max} px"
-            )));
+            return Err(Error::Render(format!("{info}: textures limited to {max} px")));
         }
         let max_layers = limits.max_texture_array_layers.clamp(1, MAX_LAYERS);
         let (device, queue) = adapter
@@ -138,10 +134,7 @@ impl Renderer {
 
     /// Most views drawn in one submission (longer slices are split into several).
     pub fn max_batch(&self) -> usize {
-        let layout = Layout {
-            res: self.res,
-            count: 1,
-        };
+        let layout = Layout { res: self.res, count: 1 };
         let by_bytes = (MAX_READBACK / layout.readback_size()) as u32;
         self.max_layers.min(by_bytes).max(1) as usize
     }
@@ -166,16 +159,11 @@ impl Renderer {
 
     fn check_errors(&self) -> Result<()> {
         let msg = self.errors.lock().unwrap_or_else(|p| p.into_inner()).take();
-        msg.map_or(Ok(()), |m| {
-            Err(Error::Render(format!("{}: {m}", self.info)))
-        })
+        msg.map_or(Ok(()), |m| Err(Error::Render(format!("{}: {m}", self.info))))
     }
 
     async fn render_batch(&mut self, views: &[View<'_>]) -> Result<Vec<Image>> {
-        let layout = Layout {
-            res: self.res,
-            count: views.len() as u32,
-        };
+        let layout = Layout { res: self.res, count: views.len() as u32 };
         if self.meshes.trim() {
             self.uploaded = self.meshes.static_len();
         }
@@ -211,11 +199,7 @@ impl Renderer {
                     rows_per_image: Some(self.res),
                 },
             },
-            wgpu::Extent3d {
-                width: self.res,
-                height: self.res,
-                depth_or_array_layers: layout.count,
-            },
+            wgpu::Extent3d { width: self.res, height: self.res, depth_or_array_layers: layout.count },
         );
         let submission = self.queue.submit([encoder.finish()]);
 
@@ -226,14 +210,9 @@ impl Renderer {
         // Native: blocks until the copy is done and runs the callback. WebGPU: no effect (the
         // browser calls back). WebGL: fences auto-finish, so this runs the callback.
         self.device
-            .poll(wgpu::PollType::Wait {
-                submission_index: Some(submission),
-                timeout: None,
-            })
+            .poll(wgpu::PollType::Wait { submission_index: Some(submission), timeout: None })
             .map_err(|e| Error::Render(format!("waiting for the GPU: {e}")))?;
-        let mapped = rx
-            .await
-            .ok_or_else(|| Error::Render("read-back callback dropped".into()))?;
+        let mapped = rx.await.ok_or_else(|| Error::Render("read-back callback dropped".into()))?;
         mapped.map_err(|e| Error::Render(format!("mapping the read-back buffer: {e}")))?;
         let images = readback
             .get_mapped_range(..size)
@@ -249,16 +228,10 @@ impl Renderer {
     fn upload(&mut self) {
         let m = &self.meshes;
         let vsize = std::mem::size_of::<Vertex>();
-        if self
-            .vertices
-            .reserve(&self.device, (m.vertices.len() * vsize) as u64)
-        {
+        if self.vertices.reserve(&self.device, (m.vertices.len() * vsize) as u64) {
             self.uploaded.0 = 0;
         }
-        if self
-            .indices
-            .reserve(&self.device, (m.indices.len() * 4) as u64)
-        {
+        if self.indices.reserve(&self.device, (m.indices.len() * 4) as u64) {
             self.uploaded.1 = 0;
         }
         let (v0, i0) = self.uploaded;
@@ -267,8 +240,7 @@ impl Renderer {
             self.queue.write_buffer(b, (v0 * vsize) as u64, bytes);
         }
         if let Some(b) = self.indices.get().filter(|_| i0 < m.indices.len()) {
-            self.queue
-                .write_buffer(b, (i0 * 4) as u64, bytemuck::cast_slice(&m.indices[i0..]));
+            self.queue.write_buffer(b, (i0 * 4) as u64, bytemuck::cast_slice(&m.indices[i0..]));
         }
         self.uploaded = (m.vertices.len(), m.indices.len());
         let inst: &[u8] = bytemuck::cast_slice(&self.batch.instances);
@@ -311,11 +283,9 @@ impl Renderer {
         if draws.is_empty() {
             return Ok(());
         }
-        let (Some(vb), Some(ib), Some(inst)) = (
-            self.vertices.get(),
-            self.indices.get(),
-            self.instances.get(),
-        ) else {
+        let (Some(vb), Some(ib), Some(inst)) =
+            (self.vertices.get(), self.indices.get(), self.instances.get())
+        else {
             return Err(Error::Render("internal: mesh buffers not allocated".into()));
         };
         pass.set_pipeline(&self.pipeline);

@@ -36,12 +36,7 @@ pub fn sample_scene(count: usize) -> Vec<Primitive> {
             0 => (Shape::cuboid(0.05, 0.04, 0.06), 0.03),
             1 => (Shape::cylinder(0.05, 0.08), 0.04),
             2 => (Shape::Ball { radius: 0.03 }, 0.03),
-            _ => (
-                Shape::ConvexHull {
-                    points: hull.clone(),
-                },
-                0.0,
-            ),
+            _ => (Shape::ConvexHull { points: hull.clone() }, 0.0),
         };
         let pose = Pose::new(Vec3::new(x, y, z), Quat::from_rotation_z(0.7 * k as f32));
         prims.push(Primitive { shape, pose, color });

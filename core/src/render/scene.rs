@@ -11,7 +11,7 @@ pub struct Primitive {
     pub shape: Shape,
     /// World pose of the shape.
     pub pose: Pose,
-    /// Linear RGB in [0,1].
+    /// Linear RGB in `[0, 1]`.
     pub color: [f32; 3],
 }
 
@@ -40,12 +40,7 @@ impl Camera {
 
     /// Perspective projection (square image, wgpu depth range 0..1).
     pub fn proj(&self) -> Mat4 {
-        glam::camera::rh::proj::directx::perspective(
-            self.fov_y_deg.to_radians(),
-            1.0,
-            self.near,
-            self.far,
-        )
+        glam::camera::rh::proj::directx::perspective(self.fov_y_deg.to_radians(), 1.0, self.near, self.far)
     }
 
     /// `proj * view`.

@@ -17,11 +17,7 @@ pub(crate) struct GrowBuffer {
 impl GrowBuffer {
     /// An empty buffer slot.
     pub fn new(label: &'static str, usage: wgpu::BufferUsages) -> GrowBuffer {
-        GrowBuffer {
-            label,
-            usage,
-            buffer: None,
-        }
+        GrowBuffer { label, usage, buffer: None }
     }
 
     /// Make room for `size` bytes; returns true when the buffer was (re)created (contents lost).
@@ -30,9 +26,7 @@ impl GrowBuffer {
         if self.buffer.as_ref().is_some_and(|b| b.size() >= size) {
             return false;
         }
-        let size = size
-            .max(self.buffer.as_ref().map_or(0, |b| b.size() * 2))
-            .next_power_of_two();
+        let size = size.max(self.buffer.as_ref().map_or(0, |b| b.size() * 2)).next_power_of_two();
         self.buffer = Some(device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(self.label),
             size,
@@ -87,11 +81,7 @@ impl Layout {
                         (d[0], d[1], d[2]) = (s[0], s[1], s[2]);
                     }
                 }
-                Image {
-                    width: self.res,
-                    height: self.res,
-                    data,
-                }
+                Image { width: self.res, height: self.res, data }
             })
             .collect()
     }
@@ -122,14 +112,7 @@ impl Layers {
         // Powers of two >= 2: always a 2-D array (never a cube map on GL, which takes multiples of 6).
         let layers = count.max(2).next_power_of_two();
         let usage = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
-        let color = texture(
-            device,
-            res,
-            layers,
-            COLOR_FORMAT,
-            "regen colour layers",
-            usage,
-        );
+        let color = texture(device, res, layers, COLOR_FORMAT, "regen colour layers", usage);
         self.views = (0..layers)
             .map(|layer| {
                 color.create_view(&wgpu::TextureViewDescriptor {
@@ -155,11 +138,7 @@ fn texture(
 ) -> wgpu::Texture {
     device.create_texture(&wgpu::TextureDescriptor {
         label: Some(label),
-        size: wgpu::Extent3d {
-            width: res,
-            height: res,
-            depth_or_array_layers: layers,
-        },
+        size: wgpu::Extent3d { width: res, height: res, depth_or_array_layers: layers },
         mip_level_count: 1,
         sample_count: 1,
         dimension: wgpu::TextureDimension::D2,

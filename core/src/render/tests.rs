@@ -14,22 +14,11 @@ fn renderer(res: u32) -> Renderer {
 }
 
 fn camera_at(eye: Vec3) -> Camera {
-    Camera {
-        eye,
-        target: Vec3::ZERO,
-        up: Vec3::Z,
-        fov_y_deg: 45.0,
-        near: 0.05,
-        far: 10.0,
-    }
+    Camera { eye, target: Vec3::ZERO, up: Vec3::Z, fov_y_deg: 45.0, near: 0.05, far: 10.0 }
 }
 
 fn cube(size: f32, pos: Vec3, color: [f32; 3]) -> Primitive {
-    Primitive {
-        shape: Shape::cuboid(size, size, size),
-        pose: Pose::from_pos(pos),
-        color,
-    }
+    Primitive { shape: Shape::cuboid(size, size, size), pose: Pose::from_pos(pos), color }
 }
 
 const RED: [f32; 3] = [1.0, 0.0, 0.0];
@@ -40,18 +29,11 @@ fn is_red([r, g, b]: [u8; 3]) -> bool {
 }
 
 fn is_background(px: [u8; 3]) -> bool {
-    px.iter()
-        .zip(BACKGROUND)
-        .all(|(&c, want)| (c as f64 - want * 255.0).abs() <= 2.0)
+    px.iter().zip(BACKGROUND).all(|(&c, want)| (c as f64 - want * 255.0).abs() <= 2.0)
 }
 
 fn render_one(r: &mut Renderer, prims: &[Primitive], camera: Camera) -> Image {
-    let mut images = r
-        .render_blocking(&[View {
-            primitives: prims,
-            camera,
-        }])
-        .expect("render");
+    let mut images = r.render_blocking(&[View { primitives: prims, camera }]).expect("render");
     assert_eq!(images.len(), 1);
     images.remove(0)
 }
@@ -61,30 +43,16 @@ fn red_cube_is_red_in_the_centre_and_background_in_the_corners() {
     let mut r = renderer(64);
     assert_eq!(r.res(), 64);
     assert!(!r.adapter_info().is_empty());
-    let img = render_one(
-        &mut r,
-        &[cube(0.3, Vec3::ZERO, RED)],
-        camera_at(Vec3::new(1.2, 0.0, 0.6)),
-    );
-    assert_eq!(
-        (img.width, img.height, img.data.len()),
-        (64, 64, 64 * 64 * 3)
-    );
+    let img = render_one(&mut r, &[cube(0.3, Vec3::ZERO, RED)], camera_at(Vec3::new(1.2, 0.0, 0.6)));
+    assert_eq!((img.width, img.height, img.data.len()), (64, 64, 64 * 64 * 3));
     assert!(is_red(img.pixel(32, 32)), "centre {:?}", img.pixel(32, 32));
     for (x, y) in [(0, 0), (63, 0), (0, 63), (63, 63)] {
-        assert!(
-            is_background(img.pixel(x, y)),
-            "corner {:?}",
-            img.pixel(x, y)
-        );
+        assert!(is_background(img.pixel(x, y)), "corner {:?}", img.pixel(x, y));
     }
     // The lit top face is brighter than the side face facing the camera, so it reads as 3-D.
     let top = img.pixel(32, 26);
     let side = img.pixel(32, 40);
-    assert!(
-        is_red(top) && is_red(side) && top[0] > side[0] + 30,
-        "top {top:?} side {side:?}"
-    );
+    assert!(is_red(top) && is_red(side) && top[0] > side[0] + 30, "top {top:?} side {side:?}");
 }
 
 #[test]
@@ -96,16 +64,8 @@ fn depth_test_keeps_the_nearest_surface() {
     for prims in [[near.clone(), far.clone()], [far, near]] {
         let img = render_one(&mut r, &prims, camera);
         let [red, green, blue] = img.pixel(16, 16);
-        assert!(
-            blue > 80 && red < 30 && green < 30,
-            "centre {:?}",
-            [red, green, blue]
-        );
-        assert!(
-            is_red(img.pixel(16, 10)),
-            "far box around the near one {:?}",
-            img.pixel(16, 10)
-        );
+        assert!(blue > 80 && red < 30 && green < 30, "centre {:?}", [red, green, blue]);
+        assert!(is_red(img.pixel(16, 10)), "far box around the near one {:?}", img.pixel(16, 10));
     }
 }
 
@@ -113,12 +73,8 @@ fn depth_test_keeps_the_nearest_surface() {
 fn a_batch_equals_each_view_rendered_alone() {
     let mut r = renderer(48);
     let scene = sample_scene(20);
-    let views: Vec<View> = (0..11)
-        .map(|i| View {
-            primitives: &scene,
-            camera: orbit_camera(i, 11),
-        })
-        .collect();
+    let views: Vec<View> =
+        (0..11).map(|i| View { primitives: &scene, camera: orbit_camera(i, 11) }).collect();
     let batch = r.render_blocking(&views).expect("batch");
     assert_eq!(batch.len(), views.len());
     for (i, v) in views.iter().enumerate() {
@@ -131,24 +87,13 @@ fn a_batch_equals_each_view_rendered_alone() {
             .filter(|(_, (a, b))| a != b)
             .map(|(k, (a, b))| (k / 3, *a, *b))
             .collect();
-        assert!(
-            diff.is_empty(),
-            "view {i} differs between batch and alone: {diff:?}"
-        );
-        assert!(
-            !is_background(alone.pixel(24, 24)),
-            "view {i} shows the table"
-        );
+        assert!(diff.is_empty(), "view {i} differs between batch and alone: {diff:?}");
+        assert!(!is_background(alone.pixel(24, 24)), "view {i} shows the table");
     }
     // Empty batches and empty scenes are fine.
     assert!(r.render_blocking(&[]).expect("empty").is_empty());
     let empty = render_one(&mut r, &[], orbit_camera(0, 1));
-    assert!(
-        empty
-            .data
-            .chunks(3)
-            .all(|p| is_background([p[0], p[1], p[2]]))
-    );
+    assert!(empty.data.chunks(3).all(|p| is_background([p[0], p[1], p[2]])));
 }
 
 #[test]
@@ -156,20 +101,12 @@ fn long_batches_are_split_and_layers_grow() {
     let mut r = renderer(16);
     let scene = sample_scene(6);
     let n = r.max_batch() + 3;
-    let views: Vec<View> = (0..n)
-        .map(|i| View {
-            primitives: &scene,
-            camera: orbit_camera(i % 5, 5),
-        })
-        .collect();
+    let views: Vec<View> =
+        (0..n).map(|i| View { primitives: &scene, camera: orbit_camera(i % 5, 5) }).collect();
     let images = r.render_blocking(&views).expect("long batch");
     assert_eq!(images.len(), n);
     for (i, img) in images.iter().enumerate() {
-        assert!(
-            *img == images[i % 5],
-            "view {i} differs from view {}",
-            i % 5
-        );
+        assert!(*img == images[i % 5], "view {i} differs from view {}", i % 5);
     }
 }
 
@@ -185,28 +122,12 @@ fn convex_hull_renders() {
         Vec3::new(0.0, 0.0, -0.2),
         Vec3::new(0.0, 0.0, 0.0), // interior point
     ];
-    let hull = Primitive {
-        shape: Shape::ConvexHull { points },
-        pose: Pose::IDENTITY,
-        color: [0.0, 1.0, 0.0],
-    };
-    let degenerate = Primitive {
-        shape: Shape::ConvexHull {
-            points: vec![Vec3::ZERO; 3],
-        },
-        ..hull.clone()
-    };
-    let img = render_one(
-        &mut r,
-        &[hull, degenerate],
-        camera_at(Vec3::new(1.0, 0.3, 0.5)),
-    );
+    let hull =
+        Primitive { shape: Shape::ConvexHull { points }, pose: Pose::IDENTITY, color: [0.0, 1.0, 0.0] };
+    let degenerate = Primitive { shape: Shape::ConvexHull { points: vec![Vec3::ZERO; 3] }, ..hull.clone() };
+    let img = render_one(&mut r, &[hull, degenerate], camera_at(Vec3::new(1.0, 0.3, 0.5)));
     let [red, green, blue] = img.pixel(16, 16);
-    assert!(
-        green > 80 && red < 30 && blue < 30,
-        "centre {:?}",
-        [red, green, blue]
-    );
+    assert!(green > 80 && red < 30 && blue < 30, "centre {:?}", [red, green, blue]);
     assert!(is_background(img.pixel(0, 0)));
 }
 
@@ -214,39 +135,28 @@ fn convex_hull_renders() {
 fn images_are_upright_and_not_mirrored() {
     let mut r = renderer(32);
     let camera = camera_at(Vec3::new(2.0, 0.0, 0.0));
-    let ball = |pos: Vec3| Primitive {
-        shape: Shape::Ball { radius: 0.1 },
-        pose: Pose::from_pos(pos),
-        color: RED,
-    };
+    let ball =
+        |pos: Vec3| Primitive { shape: Shape::Ball { radius: 0.1 }, pose: Pose::from_pos(pos), color: RED };
     // Above the look-at point: top half only.
     let img = render_one(&mut r, &[ball(Vec3::new(0.0, 0.0, 0.4))], camera);
     let red: Vec<(u32, u32)> = (0..32)
         .flat_map(|y| (0..32).map(move |x| (x, y)))
         .filter(|&(x, y)| is_red(img.pixel(x, y)))
         .collect();
-    assert!(
-        !red.is_empty() && red.iter().all(|&(_, y)| y < 16),
-        "red pixels {red:?}"
-    );
+    assert!(!red.is_empty() && red.iter().all(|&(_, y)| y < 16), "red pixels {red:?}");
     // Looking along -x with z up, +y is on the right.
     let img = render_one(&mut r, &[ball(Vec3::new(0.0, 0.4, 0.0))], camera);
     let red: Vec<(u32, u32)> = (0..32)
         .flat_map(|y| (0..32).map(move |x| (x, y)))
         .filter(|&(x, y)| is_red(img.pixel(x, y)))
         .collect();
-    assert!(
-        !red.is_empty() && red.iter().all(|&(x, _)| x >= 16),
-        "red pixels {red:?}"
-    );
+    assert!(!red.is_empty() && red.iter().all(|&(x, _)| x >= 16), "red pixels {red:?}");
 }
 
 #[test]
 fn bad_resolutions_are_rejected() {
     for res in [0, 15, 513] {
-        let err = pollster::block_on(Renderer::new(res))
-            .err()
-            .expect("rejected");
+        let err = pollster::block_on(Renderer::new(res)).err().expect("rejected");
         assert!(matches!(err, crate::Error::InvalidArgument(_)), "{err}");
     }
 }
@@ -258,12 +168,8 @@ fn bench_frames_per_second() {
     let scene = sample_scene(40);
     for res in [64, 128] {
         let mut r = renderer(res);
-        let views: Vec<View> = (0..64)
-            .map(|i| View {
-                primitives: &scene,
-                camera: orbit_camera(i, 64),
-            })
-            .collect();
+        let views: Vec<View> =
+            (0..64).map(|i| View { primitives: &scene, camera: orbit_camera(i, 64) }).collect();
         r.render_blocking(&views).expect("warm-up");
         let start = std::time::Instant::now();
         let mut frames = 0;
@@ -271,10 +177,6 @@ fn bench_frames_per_second() {
             frames += r.render_blocking(&views).expect("render").len();
         }
         let fps = frames as f64 / start.elapsed().as_secs_f64();
-        println!(
-            "{}: res {res}, 64 views x {} primitives: {fps:.0} frames/s",
-            r.adapter_info(),
-            scene.len()
-        );
+        println!("{}: res {res}, 64 views x {} primitives: {fps:.0} frames/s", r.adapter_info(), scene.len());
     }
 }

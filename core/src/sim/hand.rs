@@ -62,6 +62,10 @@ pub fn pinch_extent(tcp: &Pose, body_pose: &Pose, colliders: &[(Pose, SharedShap
         let overlap_y = mn.y < half_gap && mx.y > -half_gap;
         if overlap_x && overlap_z && overlap_y {
             let (lo, hi) = (mn.y.max(-half_gap), mx.y.min(half_gap));
+            // Added for LIBERO-Spatial (bowl in an open drawer turned relative to the fingers): the
+            // TCP-frame AABB of a rotated part over-covers the pads, so narrow it to where the part
+            // itself meets the finger slab.
+            let Some((lo, hi)) = refine_pinch(&in_tcp, shape, lo, hi) else { continue };
             ext = Some(match ext {
                 None => (lo, hi),
                 Some((a, b)) => (a.min(lo), b.max(hi)),
@@ -69,4 +73,34 @@ pub fn pinch_extent(tcp: &Pose, body_pose: &Pose, colliders: &[(Pose, SharedShap
         }
     }
     ext
+}
+
+/// The sub-range of TCP-frame y in `[lo, hi]` over which the convex `shape` at `pose` (TCP frame)
+/// really meets the finger slab (|x| < pad half-width, the pads' z range less the 2 mm graze
+/// margin), or `None` where it does not; bisection to ~0.3 mm, rounded outwards. (Added with the
+/// AABB refinement in [`pinch_extent`].)
+fn refine_pinch(pose: &Pose, shape: &SharedShape, lo: f32, hi: f32) -> Option<(f32, f32)> {
+    let meets = |a: f32, b: f32| {
+        let half = Vec3::new(FINGER_HALF.x, ((b - a) * 0.5).max(1e-5), FINGER_HALF.z - 0.002);
+        let slab = parry3d::shape::Cuboid::new(half);
+        let at = Pose::from_pos(Vec3::new(0.0, (a + b) * 0.5, FINGER_Z));
+        parry3d::query::intersection_test(&at.to_parry(), &slab, &pose.to_parry(), shape.as_ref())
+            .map(|r| r.intersecting)
+            .unwrap_or(true)
+    };
+    if !meets(lo, hi) {
+        return None;
+    }
+    let (mut a, mut b) = (lo, hi);
+    for _ in 0..8 {
+        let m = 0.5 * (a + b);
+        if meets(lo, m) { b = m } else { a = m }
+    }
+    let new_lo = a;
+    let (mut a, mut b) = (new_lo, hi);
+    for _ in 0..8 {
+        let m = 0.5 * (a + b);
+        if meets(m, hi) { a = m } else { b = m }
+    }
+    Some((new_lo, b))
 }

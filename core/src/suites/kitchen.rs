@@ -21,11 +21,8 @@ use super::scene::Scene;
 use crate::sim::{Pose, World};
 
 /// Instructions in the paper's task order (T1 base, T2 and T3 continual).
-pub const INSTRUCTIONS: [&str; 3] = [
-    "put the carrot in the bowl",
-    "put the carrot on the plate",
-    "put the eggplant in the bowl",
-];
+pub const INSTRUCTIONS: [&str; 3] =
+    ["put the carrot in the bowl", "put the carrot on the plate", "put the eggplant in the bowl"];
 
 /// Table top height (the robot is mounted on the table: its base frame is the table frame).
 pub const TABLE_Z: f32 = 0.0;
@@ -81,12 +78,7 @@ pub fn scene(_id: usize, rng: &mut ChaCha8Rng) -> Scene {
         assets::carrot(CARROT, j(CARROT_AT), FRAC_PI_2, z),
         assets::eggplant(EGGPLANT, j(EGGPLANT_AT), FRAC_PI_2, z),
     ];
-    Scene {
-        bodies,
-        robot_base: Pose::from_pos(Vec3::new(BASE_X, 0.0, z)),
-        surface_z: z,
-        joint_noise: 0.03,
-    }
+    Scene { bodies, robot_base: Pose::from_pos(Vec3::new(BASE_X, 0.0, z)), surface_z: z, joint_noise: 0.03 }
 }
 
 /// The scripted plan of task `id` on `w`: grasp the item across its narrow side, lower it onto the
@@ -101,22 +93,10 @@ pub fn plan(id: usize, w: &World) -> Vec<Skill> {
             (b.pose.pos, bb.mins.z + base_h, bb.maxs.z)
         })
         .unwrap_or((Vec3::ZERO, z + base_h, z + BOWL_DIMS.1));
-    let half_h = w
-        .body(item)
-        .map(|b| b.pose.pos.z - b.aabb().mins.z)
-        .unwrap_or(0.0);
+    let half_h = w.body(item).map(|b| b.pose.pos.z - b.aabb().mins.z).unwrap_or(0.0);
     vec![
-        Skill::Pick {
-            body: item.into(),
-            mode: GraspMode::Side,
-            lift: 0.06,
-        },
-        Skill::Place {
-            center: Vec3::new(centre.x, centre.y, floor + half_h + 0.003),
-            clear_z: top + 0.02,
-        },
-        Skill::Retreat {
-            to: Vec3::new(BASE_X + 0.42, 0.0, z + 0.25),
-        },
+        Skill::Pick { body: item.into(), mode: GraspMode::Side, lift: 0.06 },
+        Skill::Place { center: Vec3::new(centre.x, centre.y, floor + half_h + 0.003), clear_z: top + 0.02 },
+        Skill::Retreat { to: Vec3::new(BASE_X + 0.42, 0.0, z + 0.25) },
     ]
 }

@@ -5,9 +5,12 @@
 //! region centres, no yaw randomisation. The robot base stands on the floor at
 //! `(BASE_X, 0, 0)`: LIBERO's Panda stands at x = −0.6, but from there the basket (0.141 tall, so
 //! a carried item's TCP is up to ~0.27 m above the floor) and the far regions lie at the edge of
-//! the xArm7's reach; −0.5 keeps every region within 0.57–0.66 m of the base (documented
-//! deviation). Distractors are chosen deterministically per task (the five items after the target
-//! in task order), as LIBERO's BDDL files fix the objects of each task.
+//! the xArm7's reach (measured: still 100 % there, but some demos stall on unreachable waypoints
+//! and take ~125 steps instead of ~65); −0.5 keeps every region within 0.56–0.66 m of the base
+//! (documented deviation). Distractors are fixed per task, as in LIBERO's BDDL files, but chosen by a simple
+//! rule (the five items after the target in task order) rather than copied from those files.
+//! Success follows LIBERO's `In`: it holds as soon as the target's origin is inside
+//! `contain_region`, so demonstrations usually end while the item is being lowered into the basket.
 
 use std::f32::consts::FRAC_PI_2;
 
@@ -52,13 +55,8 @@ const BASKET_AT: (f32, f32) = (0.0, 0.26);
 const TARGET_AT: (f32, f32) = (-0.12, -0.24);
 /// Distractor region centres; in the swapped tasks the target takes the first and the first
 /// distractor takes [`TARGET_AT`].
-const OTHERS_AT: [(f32, f32); 5] = [
-    (0.05, -0.10),
-    (-0.15, 0.06),
-    (0.10, -0.20),
-    (0.15, 0.03),
-    (-0.20, -0.08),
-];
+const OTHERS_AT: [(f32, f32); 5] =
+    [(0.05, -0.10), (-0.15, 0.06), (0.10, -0.20), (0.15, 0.03), (-0.20, -0.08)];
 /// Tasks whose target starts at `OTHERS_AT[0]` (bbq sauce, cream cheese, orange juice, salad
 /// dressing, tomato sauce).
 const SWAPPED: [usize; 5] = [1, 2, 3, 5, 9];
@@ -151,11 +149,7 @@ pub fn target(id: usize) -> &'static str {
 
 /// The goal of task `id`: the target in the basket's `contain_region`.
 pub fn goal(id: usize) -> Vec<Predicate> {
-    vec![Predicate::In(
-        target(id).into(),
-        BASKET.into(),
-        "contain_region".into(),
-    )]
+    vec![Predicate::In(target(id).into(), BASKET.into(), "contain_region".into())]
 }
 
 /// An item body standing on `base_z` at `at`: a main part and a cap band on top (a lid, a carton
@@ -167,30 +161,14 @@ fn item(it: &Item, at: (f32, f32), base_z: f32) -> Body {
     };
     let cap_h = (h * 0.18).min(0.02);
     let (main, cap) = match it.form {
-        Form::Box(sx, sy, _) => (
-            Shape::cuboid(sx, sy, h - cap_h),
-            Shape::cuboid(sx, sy, cap_h),
-        ),
+        Form::Box(sx, sy, _) => (Shape::cuboid(sx, sy, h - cap_h), Shape::cuboid(sx, sy, cap_h)),
         Form::Can(d, _) => (Shape::cylinder(d, h - cap_h), Shape::cylinder(d, cap_h)),
     };
     let parts = vec![
-        Part::new(
-            main,
-            Pose::from_pos(Vec3::new(0.0, 0.0, -cap_h * 0.5)),
-            it.body,
-        ),
-        Part::new(
-            cap,
-            Pose::from_pos(Vec3::new(0.0, 0.0, h * 0.5 - cap_h * 0.5)),
-            it.cap,
-        ),
+        Part::new(main, Pose::from_pos(Vec3::new(0.0, 0.0, -cap_h * 0.5)), it.body),
+        Part::new(cap, Pose::from_pos(Vec3::new(0.0, 0.0, h * 0.5 - cap_h * 0.5)), it.cap),
     ];
-    Body::new(
-        it.name,
-        parts,
-        Pose::from_xyz_yaw(at.0, at.1, base_z + h * 0.5, yaw),
-        BodyKind::Free,
-    )
+    Body::new(it.name, parts, Pose::from_xyz_yaw(at.0, at.1, base_z + h * 0.5, yaw), BodyKind::Free)
 }
 
 /// The five distractors of task `id`: the items after the target in task order.
@@ -207,20 +185,8 @@ pub fn scene(id: usize, rng: &mut ChaCha8Rng) -> Scene {
     let id = id.min(ITEMS.len() - 1);
     let z = FLOOR_Z;
     let mut j = |c: (f32, f32), s: f32| (c.0 + jitter(rng, s), c.1 + jitter(rng, s));
-    let mut bodies = vec![assets::slab(
-        "floor",
-        (0.0, 0.0),
-        (2.4, 2.4, 0.05),
-        z,
-        color::FLOOR,
-    )];
-    bodies.push(assets::basket(
-        BASKET,
-        BASKET_SIZE,
-        j(BASKET_AT, 0.015),
-        z,
-        [0.62, 0.45, 0.25],
-    ));
+    let mut bodies = vec![assets::slab("floor", (0.0, 0.0), (2.4, 2.4, 0.05), z, color::FLOOR)];
+    bodies.push(assets::basket(BASKET, BASKET_SIZE, j(BASKET_AT, 0.015), z, [0.62, 0.45, 0.25]));
     let mut regions = OTHERS_AT;
     let target_at = if SWAPPED.contains(&id) {
         regions[0] = TARGET_AT;
@@ -232,12 +198,7 @@ pub fn scene(id: usize, rng: &mut ChaCha8Rng) -> Scene {
     for (k, d) in distractors(id).iter().enumerate() {
         bodies.push(item(&ITEMS[*d], j(regions[k], 0.01), z));
     }
-    Scene {
-        bodies,
-        robot_base: Pose::from_pos(Vec3::new(BASE_X, 0.0, z)),
-        surface_z: z,
-        joint_noise: 0.03,
-    }
+    Scene { bodies, robot_base: Pose::from_pos(Vec3::new(BASE_X, 0.0, z)), surface_z: z, joint_noise: 0.03 }
 }
 
 /// The scripted plan of task `id` on `w`: pick the target from the side, lower it onto the
@@ -251,27 +212,11 @@ pub fn plan(id: usize, w: &World) -> Vec<Skill> {
             let bb = b.aabb();
             (b.pose.pos, bb.mins.z + BASKET_FLOOR, bb.maxs.z)
         })
-        .unwrap_or((
-            Vec3::new(BASKET_AT.0, BASKET_AT.1, z),
-            z + BASKET_FLOOR,
-            z + BASKET_SIZE.2,
-        ));
-    let half_h = w
-        .body(name)
-        .map(|b| b.pose.pos.z - b.aabb().mins.z)
-        .unwrap_or(0.0);
+        .unwrap_or((Vec3::new(BASKET_AT.0, BASKET_AT.1, z), z + BASKET_FLOOR, z + BASKET_SIZE.2));
+    let half_h = w.body(name).map(|b| b.pose.pos.z - b.aabb().mins.z).unwrap_or(0.0);
     vec![
-        Skill::Pick {
-            body: name.into(),
-            mode: GraspMode::Side,
-            lift: 0.06,
-        },
-        Skill::Place {
-            center: Vec3::new(centre.x, centre.y, floor + half_h + 0.003),
-            clear_z: top + 0.02,
-        },
-        Skill::Retreat {
-            to: Vec3::new(BASE_X + 0.42, 0.0, z + 0.30),
-        },
+        Skill::Pick { body: name.into(), mode: GraspMode::Side, lift: 0.06 },
+        Skill::Place { center: Vec3::new(centre.x, centre.y, floor + half_h + 0.003), clear_z: top + 0.02 },
+        Skill::Retreat { to: Vec3::new(BASE_X + 0.42, 0.0, z + 0.30) },
     ]
 }

@@ -13,8 +13,8 @@ use std::time::Instant;
 
 use clap::{Args, Subcommand};
 use regen_core::render::{Camera, Primitive, Renderer, View};
-use regen_core::suites::{Expert, Split, Suite, Task, TRAIN_INITS, TaskId};
 use regen_core::sim::World;
+use regen_core::suites::{Expert, Split, Suite, TRAIN_INITS, Task, TaskId};
 use serde::Serialize;
 
 use crate::args::{parse_positive, parse_res, parse_suite};
@@ -174,7 +174,10 @@ fn sim(a: SimBenchArgs, ui: &Ui) -> anyhow::Result<()> {
     };
     ui.result(&result, || {
         let r = &result;
-        ui.line(None, &format!("bench sim: suite {} res {} envs {} steps {}", r.suite, r.res, r.envs, r.steps));
+        ui.line(
+            None,
+            &format!("bench sim: suite {} res {} envs {} steps {}", r.suite, r.res, r.envs, r.steps),
+        );
         ui.line(None, &format!("  adapter                    {}", r.adapter));
         ui.line(None, &format!("  physics only       steps/s {:>10.1}", r.physics_steps_per_s));
         ui.line(None, &format!("  physics + cameras  steps/s {:>10.1}", r.steps_per_s));

@@ -97,7 +97,8 @@ struct RenderSummary {
 
 fn render(a: RenderArgs, ui: &Ui) -> anyhow::Result<()> {
     let task = a.suite.task(TaskId(a.task)).map_err(|e| BadInput(e.to_string()))?;
-    let init = a.suite.init_state(TaskId(a.task), a.split.into(), a.init).map_err(|e| BadInput(e.to_string()))?;
+    let init =
+        a.suite.init_state(TaskId(a.task), a.split.into(), a.init).map_err(|e| BadInput(e.to_string()))?;
     ensure_writable_file(&a.out)?;
     let mut world = task.build_world(init);
     let mut expert = task.expert(&world, a.seed, a.noise);

@@ -241,11 +241,14 @@ pub fn run(a: DemosArgs, ui: &Ui) -> anyhow::Result<()> {
     ui.result(&summary, || {
         let kept: usize = summary.tasks.iter().map(|t| t.successes).sum();
         let secs = started.elapsed().as_secs_f64();
-        ui.line(None, &format!(
-            "{kept} episodes in {} ({resumed_total} resumed, {} failed) in {secs:.1} s",
-            root.display(),
-            failed.len()
-        ));
+        ui.line(
+            None,
+            &format!(
+                "{kept} episodes in {} ({resumed_total} resumed, {} failed) in {secs:.1} s",
+                root.display(),
+                failed.len()
+            ),
+        );
     })
 }
 

@@ -1,0 +1,90 @@
+//! Helpers for tests that run the `regen` binary as a process.
+//!
+//! The binary belongs to the `regen-native` package, so Cargo does not set `CARGO_BIN_EXE_regen`
+//! for the root package's tests. [`regen_bin`] therefore builds it itself, once per test process
+//! (guarded by a `OnceLock`): `cargo build -p regen-native --bin regen` with the profile of the
+//! running test (`target/<profile>/deps/<test>` → `--profile <profile>`, `debug` meaning `dev`),
+//! which is a no-op when it is up to date (Cargo releases the build lock before running tests),
+//! and then uses `target/<profile>/regen`, next to the test executable's `deps/` folder. Set
+//! `REGEN_BIN` to test another binary instead (nothing is built then).
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+/// The `regen` binary, built on first use.
+pub fn regen_bin() -> &'static Path {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| {
+        if let Some(bin) = std::env::var_os("REGEN_BIN") {
+            return PathBuf::from(bin);
+        }
+        let exe = std::env::current_exe().expect("test executable path");
+        // target/<profile>/deps/<test-exe>
+        let profile_dir =
+            exe.parent().and_then(Path::parent).expect("test executable in target/<profile>/deps");
+        let profile = profile_dir.file_name().and_then(|n| n.to_str()).unwrap_or("debug");
+        let profile = if profile == "debug" { "dev" } else { profile };
+        let target_dir = profile_dir.parent().expect("target dir");
+        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+        let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml");
+        let status = Command::new(cargo)
+            .args(["build", "--quiet", "-p", "regen-native", "--bin", "regen", "--profile", profile])
+            .arg("--manifest-path")
+            .arg(&manifest)
+            .arg("--target-dir")
+            .arg(target_dir)
+            .status()
+            .expect("running cargo to build the regen binary");
+        assert!(status.success(), "`cargo build -p regen-native --bin regen` failed");
+        let bin = profile_dir.join(format!("regen{}", std::env::consts::EXE_SUFFIX));
+        assert!(bin.exists(), "built regen binary not found at {}", bin.display());
+        bin
+    })
+}
+
+/// Runs `regen` with `args` (Mesa's device-select layer silenced, see [`command`]).
+pub fn regen(args: &[&str]) -> Output {
+    command(args).output().expect("running regen")
+}
+
+/// A `regen` command with `args`. `NODEVICE_SELECT=1` keeps Mesa's Vulkan device-select layer
+/// from printing an unrelated `error: XDG_RUNTIME_DIR ...` line where that variable is unset.
+pub fn command(args: &[&str]) -> Command {
+    let mut cmd = Command::new(regen_bin());
+    cmd.args(args).env("NODEVICE_SELECT", "1");
+    cmd
+}
+
+/// Stdout as UTF-8.
+pub fn stdout(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// Stderr as UTF-8.
+pub fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// Asserts success and parses stdout as JSON.
+pub fn json_ok(args: &[&str]) -> serde_json::Value {
+    let out = regen(args);
+    assert!(out.status.success(), "regen {args:?} failed: {}", stderr(&out));
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("regen {args:?}: stdout is not JSON ({e}): {}", stdout(&out)))
+}
+
+/// Asserts the CLI's failure contract: exit code `code`, stderr exactly one line starting with
+/// `error:`, no panic message. Returns that line.
+pub fn assert_fails(args: &[&str], code: i32) -> String {
+    let out = regen(args);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(code), "regen {args:?}: stderr {err:?}");
+    assert!(!err.contains("panicked"), "regen {args:?} panicked: {err}");
+    let lines: Vec<&str> = err.lines().collect();
+    assert_eq!(lines.len(), 1, "regen {args:?}: expected one stderr line, got {err:?}");
+    assert!(lines[0].starts_with("error: "), "regen {args:?}: {err:?}");
+    lines[0].to_string()
+}
