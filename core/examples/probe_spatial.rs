@@ -27,7 +27,7 @@ fn main() {
                 if ex.done() { break; }
             }
             steps_total += (k + 1) as usize;
-            if success { ok += 1; lens.push(k + 1); } else if !verbose {
+            if success { ok += 1; lens.push(k + 1); } else {
                 println!("  fail init {i}: steps {k} held {:?} tcp {:.3?}", w.grasped(), w.tcp_pose().pos);
                 for b in w.bodies() { if b.is_free() || b.joint_value().is_some() { println!("     {} {:.3?} q {:?}", b.name, b.pose.pos, b.joint_value()); } }
             }

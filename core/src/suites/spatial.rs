@@ -58,6 +58,9 @@ const COOKIES_SIZE: (f32, f32, f32) = (0.083, 0.062, 0.019);
 const RAMEKIN_SIZE: (f32, f32) = (0.089, 0.042);
 /// How far above its support an object is spawned before settling.
 const SPAWN_UP: f32 = 0.01;
+/// Drawer-frame x of a bowl in the top drawer: 1.2 cm off centre, away from the side wall facing
+/// the robot, so the fingers fit between the bowl and that wall on the near side.
+const DRAWER_BOWL_X: f32 = -0.012;
 /// Clearance kept between a bowl on the table and its neighbours, metres.
 const CLEARANCE: f32 = 0.004;
 
@@ -152,7 +155,7 @@ fn place_bowl(name: &str, spot: Spot, bodies: &[Body], rng: &mut ChaCha8Rng) -> 
         Spot::Drawer => {
             let drawer = find(&format!("{CABINET}_top"));
             let (pose, q) = drawer.map(|d| (d.pose, d.joint_value().unwrap_or(0.0))).unwrap_or((Pose::IDENTITY, 0.0));
-            let p = pose.transform_point(Vec3::new(jitter(rng, 0.01), drawer_bowl_y(q), cabinet::DRAWER_FLOORS[0] + 0.006));
+            let p = pose.transform_point(Vec3::new(DRAWER_BOWL_X + jitter(rng, 0.008), drawer_bowl_y(q), cabinet::DRAWER_FLOORS[0] + 0.006));
             assets::black_bowl(name, (p.x, p.y), p.z + SPAWN_UP)
         }
     }

@@ -16,7 +16,7 @@ use anyhow::Context;
 use clap::Args;
 use regen_core::data::{Episode, StatsAccumulator, read_episode, write_episode};
 use regen_core::render::Renderer;
-use regen_core::suites::{Split, Suite, Task, TaskId};
+use regen_core::suites::{ExpertRun, Split, Suite, Task, TaskId};
 use serde::{Deserialize, Serialize};
 
 use super::pool::{Job, Pool};
@@ -169,7 +169,7 @@ pub fn run(a: DemosArgs, ui: &Ui) -> anyhow::Result<()> {
         tasks: Vec::new(),
     };
     let pb = ui.progress((tasks.len() * a.episodes) as u64, "demos");
-    let mut renderer: Option<Renderer> = None;
+    let mut rec = Recorder { res: a.res, renderer: None, stats, times: Times::default() };
     let mut failed = Vec::new();
     let mut resumed_total = 0;
     let pool = Pool::new(&jobs);
@@ -184,24 +184,13 @@ pub fn run(a: DemosArgs, ui: &Ui) -> anyhow::Result<()> {
                         (successes, steps, resumed) = (successes + 1, steps + n, resumed + 1);
                     }
                     Slot::Run(j) => {
+                        let waited = Instant::now();
                         let run = runs.get(j).context("a physics worker stopped")?;
+                        rec.times.wait += waited.elapsed().as_secs_f64();
                         if run.success {
-                            let n = run.len();
-                            if renderer.is_none() {
-                                let r = pollster::block_on(Renderer::new(a.res))
-                                    .context("cannot start the renderer")?;
-                                renderer = Some(r);
-                            }
-                            let r = renderer.as_mut().context("renderer missing")?;
-                            let ep = pollster::block_on(run.into_episode(t, r))
-                                .with_context(|| format!("rendering task {} episode {i}", t.id))?;
-                            stats.push_episode(&ep);
-                            let path = episode_path(&root, t.id, i);
-                            let mut file = AtomicFile::create(&path)?;
-                            write_episode(file.writer(), &ep)
-                                .with_context(|| format!("writing {}", path.display()))?;
-                            file.commit()?;
-                            (successes, steps) = (successes + 1, steps + n);
+                            steps += run.len();
+                            successes += 1;
+                            rec.record(run, t, &episode_path(&root, t.id, i))?;
                         } else {
                             failed.push((t.id, i));
                         }
@@ -226,6 +215,7 @@ pub fn run(a: DemosArgs, ui: &Ui) -> anyhow::Result<()> {
     })?;
     pb.finish_and_clear();
 
+    let (stats, times) = (rec.stats, rec.times);
     if stats.is_empty() {
         ui.notice(None, "no successful episode: norm_stats.json not written");
     } else {
@@ -244,12 +234,58 @@ pub fn run(a: DemosArgs, ui: &Ui) -> anyhow::Result<()> {
         ui.line(
             None,
             &format!(
-                "{kept} episodes in {} ({resumed_total} resumed, {} failed) in {secs:.1} s",
+                "{kept} episodes in {} ({resumed_total} resumed, {} failed) in {secs:.1} s \
+                 (waiting for physics {:.1} s, rendering {:.1} s, writing {:.1} s)",
                 root.display(),
-                failed.len()
+                failed.len(),
+                times.wait,
+                times.render,
+                times.write
             ),
         );
     })
+}
+
+/// Main-thread time, seconds.
+#[derive(Debug, Default)]
+struct Times {
+    /// Waiting for the physics workers.
+    wait: f64,
+    /// Rendering (including the renderer's start).
+    render: f64,
+    /// Encoding and writing MCAP files.
+    write: f64,
+}
+
+/// Renders successful runs and writes them (the main thread's part).
+struct Recorder {
+    res: u32,
+    renderer: Option<Renderer>,
+    stats: StatsAccumulator,
+    times: Times,
+}
+
+impl Recorder {
+    /// Renders `run` into an episode, adds it to the stats and writes it to `path` atomically.
+    fn record(&mut self, run: ExpertRun, task: &Task, path: &Path) -> anyhow::Result<()> {
+        let t0 = Instant::now();
+        if self.renderer.is_none() {
+            let r = pollster::block_on(Renderer::new(self.res)).context("cannot start the renderer")?;
+            self.renderer = Some(r);
+        }
+        let r = self.renderer.as_mut().context("renderer missing")?;
+        let init = run.init.index;
+        let ep = pollster::block_on(run.into_episode(task, r))
+            .with_context(|| format!("rendering task {} episode {init}", task.id))?;
+        let t1 = Instant::now();
+        self.times.render += (t1 - t0).as_secs_f64();
+        self.stats.push_episode(&ep);
+        let mut file = AtomicFile::create(path)?;
+        write_episode(file.writer(), &ep).with_context(|| format!("writing {}", path.display()))?;
+        file.commit()?;
+        self.times.write += t1.elapsed().as_secs_f64();
+        Ok(())
+    }
 }
 
 /// The human line of one task.
