@@ -22,14 +22,15 @@ fn main() {
                 let info = w.step(&a);
                 k = step;
                 
-                if verbose && step % 5 == 0 { let tcp = w.tcp_pose(); println!("  s{step} tcp {:.3?} a {:.2?} frac {:.2} g {:.0} held {:?} ikerr {:.4}", tcp.pos, a.0, info.motion_fraction, w.gripper_units(), w.grasped(), info.ik_pos_err);  if info.motion_fraction < 0.5 { println!("     contacts {:?} blocked by {:?}", w.hand_contacts(), info.blocked_by.map(|i| w.bodies()[i].name.clone())); } }
+                if verbose && step % 5 == 0 { let tcp = w.tcp_pose(); println!("  bowl {:.4?}", w.body("akita_black_bowl_1").unwrap().pose.pos); println!("  s{step} tcp {:.3?} a {:.2?} frac {:.2} g {:.0} held {:?} ikerr {:.4}", tcp.pos, a.0, info.motion_fraction, w.gripper_units(), w.grasped(), info.ik_pos_err);  if info.motion_fraction < 0.5 { println!("     contacts {:?} blocked by {:?}", w.hand_contacts(), info.blocked_by.map(|i| w.bodies()[i].name.clone())); } }
                 if task.success(&w) { success = true; break; }
                 if ex.done() { break; }
             }
             steps_total += (k + 1) as usize;
             if success { ok += 1; lens.push(k + 1); } else {
+                { let (a, p) = (w.body_index("akita_black_bowl_1").unwrap(), w.body_index("plate_1").unwrap()); println!("  contact {}", w.in_contact(a, p)); }
                 println!("  fail init {i}: steps {k} held {:?} tcp {:.3?}", w.grasped(), w.tcp_pose().pos);
-                for b in w.bodies() { if b.is_free() || b.joint_value().is_some() { println!("     {} {:.3?} q {:?}", b.name, b.pose.pos, b.joint_value()); } }
+                for b in w.bodies() { if b.is_free() || b.joint_value().is_some() { println!("     {} {:.3?} q {:?} support {:?} aabbz {:.4} {:.4}", b.name, b.pose.pos, b.joint_value(), b.support.map(|s| w.bodies()[s].name.clone()), b.aabb().mins.z, b.aabb().maxs.z); } }
             }
         }
         let dt = t0.elapsed().as_secs_f64();

@@ -157,9 +157,9 @@ impl World {
     pub fn wrist_camera(&self) -> Camera {
         let tcp = self.tcp_pose();
         Camera {
-            eye: tcp.transform_point(Vec3::new(-0.075, 0.0, -0.11)),
-            target: tcp.transform_point(Vec3::new(0.0, 0.0, 0.12)),
-            up: tcp.transform_vector(Vec3::new(1.0, 0.0, 0.0)),
+            eye: tcp.transform_point(Vec3::new(-0.09, 0.0, -0.09)),
+            target: tcp.transform_point(Vec3::new(-0.05, 0.0, 0.15)),
+            up: tcp.transform_vector(Vec3::new(-1.0, 0.0, 0.0)),
             fov_y_deg: 75.0,
             near: 0.01,
             far: 3.0,

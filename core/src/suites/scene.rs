@@ -23,10 +23,10 @@ impl Scene {
     pub fn agentview(&self) -> Camera {
         let z = self.surface_z;
         Camera {
-            eye: Vec3::new(0.62, 0.0, z + 0.58),
-            target: Vec3::new(-0.16, 0.0, z + 0.02),
+            eye: Vec3::new(0.5, 0.0, z + 0.7),
+            target: Vec3::new(-0.14, 0.0, z),
             up: Vec3::Z,
-            fov_y_deg: 55.0,
+            fov_y_deg: 50.0,
             near: 0.05,
             far: 4.0,
         }
