@@ -95,7 +95,16 @@ pub fn cast(a: &Parts, pa: &Pose, dir: Vec3, b: &Parts, pb: &Pose, max: f32) -> 
                 sb.as_ref(),
                 opts,
             ) {
-                best = best.min(hit.time_of_impact.max(0.0));
+                // Added (LIBERO-Spatial): parry's cuboid-cuboid cast sometimes reports an impact for
+                // parts that slide past each other (a bowl wall lowered beside a plate wall); keep a
+                // hit only if the parts really touch just past the reported time of impact.
+                let toi = hit.time_of_impact.max(0.0);
+                let past = Pose::new(wa.pos + dir * (toi + 2e-4), wa.rot);
+                let touching = query::distance(&past.to_parry(), sa.as_ref(), &wb.to_parry(), sb.as_ref())
+                    .map_or(true, |d| d.distance < 5e-4);
+                if touching {
+                    best = best.min(toi);
+                }
             }
         }
     }

@@ -2,6 +2,7 @@
 //! grasps, carries and drops objects, slides drawers and turns knobs. It does no I/O.
 
 use glam::{Quat, Vec3};
+use parry3d::bounding_volume::{Aabb, BoundingVolume};
 
 use super::action::{Action, POS_SCALE, ROT_SCALE};
 use super::body::{Body, BodyKind, Joint};
@@ -82,6 +83,9 @@ pub struct World {
     ik: IkSolver,
     hand_cache: Vec<(Pose, parry3d::shape::SharedShape)>,
     hand_cache_gap: f32,
+    /// Bodies moved during the current step (only they, what rests on them and unsupported
+    /// bodies need settling).
+    moved: Vec<bool>,
 }
 
 impl World {
@@ -100,6 +104,7 @@ impl World {
             ik: IkSolver::default(),
             hand_cache: hand::hand_colliders(hand::gap_of_units(gripper)),
             hand_cache_gap: hand::gap_of_units(gripper),
+            moved: Vec::new(),
         }
     }
 
@@ -281,6 +286,7 @@ impl World {
     /// Lets every free object fall until it rests (used after building an init state).
     pub fn settle_all(&mut self) {
         for _ in 0..200 {
+            self.moved = vec![true; self.bodies.len()];
             if !self.settle(1.0) {
                 break;
             }
@@ -291,6 +297,8 @@ impl World {
     /// Advances one control step.
     pub fn step(&mut self, action: &Action) -> StepInfo {
         let a = action.clamped();
+        self.moved.clear();
+        self.moved.resize(self.bodies.len(), false);
         let base_inv = self.robot_base.inverse();
         let tcp_base = kinematics::tcp_pose(&self.q, GRIPPER_TCP_OFFSET);
         let d_pos = Vec3::new(a[0], a[1], a[2]) * POS_SCALE;
@@ -367,6 +375,11 @@ impl World {
         };
         let mut pushes = Vec::new();
         let push = Vec3::new(tcp.pos.x - old_tcp.pos.x, tcp.pos.y - old_tcp.pos.y, 0.0);
+        let mut hand_box = Aabb::new_invalid();
+        for (local, shape) in &hand {
+            hand_box.merge(&shape.compute_aabb(&tcp.mul(local).to_parry()));
+        }
+        let held_box = held_pose.map(|(h, hp)| self.bodies[h].aabb_at(&hp));
         for (i, b) in self.bodies.iter().enumerate() {
             if held.map(|g| g.body) == Some(i) {
                 continue;
@@ -374,12 +387,15 @@ impl World {
             if let Some((h, hp)) = held_pose {
                 let hb = &self.bodies[h];
                 if b.support != Some(h)
+                    && held_box.is_some_and(|bx| bx.intersects(&b.aabb()))
                     && collide::intersects(hb.colliders(), &hp, b.colliders(), &b.pose, PENETRATION_TOL)
                 {
                     return Err(i);
                 }
             }
-            if !collide::intersects(&hand, &tcp, b.colliders(), &b.pose, PENETRATION_TOL) {
+            if !hand_box.intersects(&b.aabb())
+                || !collide::intersects(&hand, &tcp, b.colliders(), &b.pose, PENETRATION_TOL)
+            {
                 continue;
             }
             if !b.is_free() || push.length() < 1e-5 {
@@ -408,6 +424,9 @@ impl World {
     fn move_body(&mut self, i: usize, pose: Pose) {
         let old = self.bodies[i].pose;
         self.bodies[i].pose = pose;
+        if let Some(m) = self.moved.get_mut(i) {
+            *m = true;
+        }
         let delta = pose.mul(&old.inverse());
         let held = self.grasp.map(|g| g.body);
         let riders: Vec<usize> = (0..self.bodies.len())
@@ -513,8 +532,14 @@ impl World {
     /// anything moved.
     fn settle(&mut self, max_fall: f32) -> bool {
         let held = self.grasp.map(|g| g.body);
-        let mut order: Vec<usize> =
-            (0..self.bodies.len()).filter(|&i| self.bodies[i].is_free() && Some(i) != held).collect();
+        let restless = |i: usize| {
+            let b = &self.bodies[i];
+            let moved = |j: usize| self.moved.get(j).copied().unwrap_or(true);
+            b.support.is_none() || moved(i) || b.support.is_some_and(moved)
+        };
+        let mut order: Vec<usize> = (0..self.bodies.len())
+            .filter(|&i| self.bodies[i].is_free() && Some(i) != held && restless(i))
+            .collect();
         order.sort_by(|&a, &b| self.bodies[a].aabb().mins.z.total_cmp(&self.bodies[b].aabb().mins.z));
         let mut any = false;
         for i in order {
@@ -534,8 +559,10 @@ impl World {
         let b = &self.bodies[i];
         let mut best = max;
         let mut support = None;
+        let bb = b.aabb();
+        let swept = Aabb::new(bb.mins - Vec3::Z * (max + 1e-3), bb.maxs + Vec3::Z * LIFT_EPS);
         for (j, o) in self.bodies.iter().enumerate() {
-            if j == i || o.support == Some(i) {
+            if j == i || o.support == Some(i) || !swept.intersects(&o.aabb()) {
                 continue;
             }
             // Cast from a little above so that resting (exactly touching) contacts are found.

@@ -433,6 +433,9 @@ fn overhang_escape(w: &World, name: &str) -> Vec3 {
         .bodies()
         .iter()
         .filter(|o| o.name != name && o.aabb().mins.z >= bb.maxs.z - 0.002)
+        // Added (LIBERO-Spatial): the AABB of a turned fixture (drawers of a cabinet at yaw 2.7)
+        // covers bodies beside it; keep only bodies really above this one (a vertical cast hits).
+        .filter(|o| crate::sim::collide::cast(b.colliders(), &b.pose, Vec3::Z, o.colliders(), &o.pose, 0.3) < 0.3)
         .map(|o| o.aabb())
         .collect();
     let covered = |shift: Vec2| {

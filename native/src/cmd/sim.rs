@@ -2,6 +2,7 @@
 
 mod demos;
 mod pool;
+mod record;
 
 use std::path::PathBuf;
 

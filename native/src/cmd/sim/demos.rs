@@ -14,14 +14,14 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::Args;
-use regen_core::data::{Episode, StatsAccumulator, read_episode, write_episode};
-use regen_core::render::Renderer;
-use regen_core::suites::{ExpertRun, Split, Suite, Task, TaskId};
+use regen_core::data::{Episode, StatsAccumulator, read_episode};
+use regen_core::suites::{Split, Suite, Task, TaskId};
 use serde::{Deserialize, Serialize};
 
 use super::pool::{Job, Pool};
+use super::record::Recorder;
 use crate::args::{TaskList, parse_episodes, parse_noise, parse_positive, parse_res, parse_suite};
-use crate::files::{AtomicFile, ensure_writable_dir, write_atomic};
+use crate::files::{ensure_writable_dir, write_atomic};
 use crate::ui::Ui;
 
 /// `regen sim demos`.
@@ -169,12 +169,12 @@ pub fn run(a: DemosArgs, ui: &Ui) -> anyhow::Result<()> {
         tasks: Vec::new(),
     };
     let pb = ui.progress((tasks.len() * a.episodes) as u64, "demos");
-    let mut rec = Recorder { res: a.res, renderer: None, stats, times: Times::default() };
     let mut failed = Vec::new();
     let mut resumed_total = 0;
     let pool = Pool::new(&jobs);
-    std::thread::scope(|scope| -> anyhow::Result<()> {
+    let (stats, times) = std::thread::scope(|scope| -> anyhow::Result<_> {
         let mut runs = pool.start(scope, threads);
+        let mut rec = Recorder::start(scope, a.res, stats);
         for (t, slots) in tasks.iter().zip(&plan) {
             pb.set_message(format!("task {}", t.id));
             let (mut successes, mut steps, mut resumed) = (0, 0, 0);
@@ -190,7 +190,7 @@ pub fn run(a: DemosArgs, ui: &Ui) -> anyhow::Result<()> {
                         if run.success {
                             steps += run.len();
                             successes += 1;
-                            rec.record(run, t, &episode_path(&root, t.id, i))?;
+                            rec.record(run, t, episode_path(&root, t.id, i))?;
                         } else {
                             failed.push((t.id, i));
                         }
@@ -209,13 +209,13 @@ pub fn run(a: DemosArgs, ui: &Ui) -> anyhow::Result<()> {
             };
             ui.line(Some(&pb), &task_line(&entry, resumed));
             summary.tasks.push(entry);
-            write_atomic(&root.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
+            rec.write_file(root.join("summary.json"), serde_json::to_string_pretty(&summary)?.into_bytes())?;
         }
-        Ok(())
+        drop(runs);
+        rec.finish()
     })?;
     pb.finish_and_clear();
 
-    let (stats, times) = (rec.stats, rec.times);
     if stats.is_empty() {
         ui.notice(None, "no successful episode: norm_stats.json not written");
     } else {
@@ -244,48 +244,6 @@ pub fn run(a: DemosArgs, ui: &Ui) -> anyhow::Result<()> {
             ),
         );
     })
-}
-
-/// Main-thread time, seconds.
-#[derive(Debug, Default)]
-struct Times {
-    /// Waiting for the physics workers.
-    wait: f64,
-    /// Rendering (including the renderer's start).
-    render: f64,
-    /// Encoding and writing MCAP files.
-    write: f64,
-}
-
-/// Renders successful runs and writes them (the main thread's part).
-struct Recorder {
-    res: u32,
-    renderer: Option<Renderer>,
-    stats: StatsAccumulator,
-    times: Times,
-}
-
-impl Recorder {
-    /// Renders `run` into an episode, adds it to the stats and writes it to `path` atomically.
-    fn record(&mut self, run: ExpertRun, task: &Task, path: &Path) -> anyhow::Result<()> {
-        let t0 = Instant::now();
-        if self.renderer.is_none() {
-            let r = pollster::block_on(Renderer::new(self.res)).context("cannot start the renderer")?;
-            self.renderer = Some(r);
-        }
-        let r = self.renderer.as_mut().context("renderer missing")?;
-        let init = run.init.index;
-        let ep = pollster::block_on(run.into_episode(task, r))
-            .with_context(|| format!("rendering task {} episode {init}", task.id))?;
-        let t1 = Instant::now();
-        self.times.render += (t1 - t0).as_secs_f64();
-        self.stats.push_episode(&ep);
-        let mut file = AtomicFile::create(path)?;
-        write_episode(file.writer(), &ep).with_context(|| format!("writing {}", path.display()))?;
-        file.commit()?;
-        self.times.write += t1.elapsed().as_secs_f64();
-        Ok(())
-    }
 }
 
 /// The human line of one task.
