@@ -180,3 +180,54 @@ fn bench_frames_per_second() {
         println!("{}: res {res}, 64 views x {} primitives: {fps:.0} frames/s", r.adapter_info(), scene.len());
     }
 }
+
+/// Real scenes: 32 goal-suite envs, both cameras.
+fn real_views_scenes(envs: usize) -> Vec<(Vec<Primitive>, Camera, Camera)> {
+    use crate::suites::{Split, Suite, TaskId};
+    let suite = Suite::Goal;
+    (0..envs)
+        .map(|e| {
+            let id = TaskId(e % suite.num_tasks());
+            let task = suite.task(id).unwrap();
+            let init = suite.init_state(id, Split::Train, e / suite.num_tasks()).unwrap();
+            let w = task.build_world(init);
+            (w.primitives(), w.agentview_camera(), w.wrist_camera())
+        })
+        .collect()
+}
+
+/// `cargo test -p regen-core --release --lib render::tests::bench_real -- --ignored --nocapture`
+#[test]
+#[ignore = "benchmark: prints frames per second"]
+fn bench_real_scenes() {
+    let scenes = real_views_scenes(32);
+    let views: Vec<View> = scenes
+        .iter()
+        .flat_map(|(p, a, w)| [View { primitives: p, camera: *a }, View { primitives: p, camera: *w }])
+        .collect();
+    let mut kinds = std::collections::BTreeMap::new();
+    for (p, _, _) in &scenes[..1] {
+        for q in p {
+            let k = match &q.shape {
+                Shape::Cuboid { .. } => "cuboid",
+                Shape::Cylinder { .. } => "cyl",
+                Shape::Ball { .. } => "ball",
+                Shape::ConvexHull { .. } => "hull",
+            };
+            *kinds.entry(k).or_insert(0) += 1;
+        }
+    }
+    println!("scene 0: {} prims {kinds:?}", scenes[0].0.len());
+    let secs: f64 = std::env::var("BENCH_SECS").ok().and_then(|s| s.parse().ok()).unwrap_or(3.0);
+    for res in [64, 128] {
+        let mut r = renderer(res);
+        r.render_blocking(&views).expect("warm-up");
+        let start = std::time::Instant::now();
+        let mut frames = 0;
+        while start.elapsed().as_secs_f64() < secs {
+            frames += r.render_blocking(&views).expect("render").len();
+        }
+        let fps = frames as f64 / start.elapsed().as_secs_f64();
+        println!("real: res {res}, {} views: {fps:.0} frames/s", views.len());
+    }
+}

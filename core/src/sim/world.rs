@@ -25,9 +25,9 @@ const LIFT_EPS: f32 = 2e-3;
 const SLIP_DIST: f32 = 0.03;
 
 /// The TCP workspace box in the robot base frame (targets are clipped to it).
-pub const WORKSPACE_MIN: Vec3 = Vec3::new(0.05, -0.65, -0.25);
+pub const WORKSPACE_MIN: Vec3 = Vec3::new(-0.2, -0.7, -0.25);
 /// Upper corner of [`WORKSPACE_MIN`]'s box.
-pub const WORKSPACE_MAX: Vec3 = Vec3::new(0.80, 0.65, 0.65);
+pub const WORKSPACE_MAX: Vec3 = Vec3::new(0.8, 0.7, 0.65);
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum GraspKind {
