@@ -27,7 +27,20 @@ struct Cli {
     command: cmd::Command,
 }
 
+/// Mesa's Vulkan device-select layer prints `error: XDG_RUNTIME_DIR is invalid ...` on every device
+/// creation when that variable is unset (headless machines, CI); our own errors also start with
+/// `error:`, so the layer is turned off there (it only reorders GPUs, which a headless run has none of).
+#[allow(unsafe_code)]
+fn quiet_mesa_device_select() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() && std::env::var_os("NODEVICE_SELECT").is_none() {
+        // SAFETY: called first thing in `main`, before any other thread exists, so nothing can read
+        // the environment concurrently.
+        unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
+    }
+}
+
 fn main() {
+    quiet_mesa_device_select();
     errors::install_panic_hook();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
