@@ -15,7 +15,6 @@
 //! world.step(&Action::zero());
 //! assert_eq!(world.step_count(), 1);
 //! ```
-#![cfg_attr(not(test), warn(missing_docs))]
 
 pub mod data;
 pub mod error;

@@ -7,7 +7,7 @@ use super::batch::{Batch, Instance};
 use super::mesh::{MeshLibrary, Vertex};
 use super::oneshot;
 use super::scene::View;
-use super::targets::{COLOR_FORMAT, DEPTH_FORMAT, GrowBuffer, Layers, Layout};
+use super::targets::{COLOR_FORMAT, DEPTH_FORMAT, GrowBuffer, Layout, TargetCache};
 use crate::data::Image;
 use crate::error::{Error, Result};
 
@@ -17,8 +17,10 @@ pub const BACKGROUND: [f64; 3] = [0.70, 0.75, 0.82];
 pub const MIN_RES: u32 = 16;
 /// Largest supported image side.
 pub const MAX_RES: u32 = 512;
-/// Most views (texture layers) per submission (WebGL2 and WebGPU guarantee 256 layers).
-const MAX_LAYERS: u32 = 256;
+/// Most views per submission.
+const MAX_VIEWS: u32 = 256;
+/// Largest atlas side (WebGL2 and WebGPU guarantee 2048).
+const MAX_ATLAS: u32 = 2048;
 /// Most read-back bytes per submission (larger batches are split).
 const MAX_READBACK: u64 = 128 << 20;
 
@@ -36,6 +38,7 @@ pub struct Renderer {
     info: String,
     res: u32,
     max_layers: u32,
+    max_atlas: u32,
     pipeline: wgpu::RenderPipeline,
     meshes: MeshLibrary,
     batch: Batch,
@@ -47,7 +50,7 @@ pub struct Renderer {
     readback: GrowBuffer,
     /// The read-back buffer may be mapped or mapping (a cancelled or failed `render`).
     readback_busy: bool,
-    layers: Layers,
+    targets: TargetCache,
     errors: ErrorSlot,
     /// Keeps the WebGL context of the fallback adapter alive.
     #[cfg(target_arch = "wasm32")]
@@ -79,7 +82,8 @@ impl Renderer {
             let max = limits.max_texture_dimension_2d;
             return Err(Error::Render(format!("{info}: textures limited to {max} px")));
         }
-        let max_layers = limits.max_texture_array_layers.clamp(1, MAX_LAYERS);
+        let max_layers = limits.max_texture_array_layers.max(1);
+        let max_atlas = limits.max_texture_dimension_2d.min(MAX_ATLAS);
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("regen renderer"),
@@ -105,6 +109,7 @@ impl Renderer {
             info,
             res,
             max_layers,
+            max_atlas,
             meshes: MeshLibrary::new(),
             batch: Batch::default(),
             uploaded: (0, 0),
@@ -113,7 +118,7 @@ impl Renderer {
             instances: GrowBuffer::new("regen instances", U::VERTEX | U::COPY_DST),
             readback: GrowBuffer::new("regen read-back", U::MAP_READ | U::COPY_DST),
             readback_busy: false,
-            layers: Layers::default(),
+            targets: TargetCache::default(),
             errors,
             device,
             queue,
@@ -134,9 +139,19 @@ impl Renderer {
 
     /// Most views drawn in one submission (longer slices are split into several).
     pub fn max_batch(&self) -> usize {
-        let layout = Layout { res: self.res, count: 1 };
-        let by_bytes = (MAX_READBACK / layout.readback_size()) as u32;
-        self.max_layers.min(by_bytes).max(1) as usize
+        let mut n = MAX_VIEWS;
+        while n > 1 && !self.fits(&self.layout(n)) {
+            n -= n / 16 + 1;
+        }
+        n as usize
+    }
+
+    fn layout(&self, count: u32) -> Layout {
+        Layout::new(self.res, count, self.max_atlas)
+    }
+
+    fn fits(&self, layout: &Layout) -> bool {
+        layout.layers <= self.max_layers && layout.readback_size() <= MAX_READBACK
     }
 
     /// Render every view, returning one upright (top row first) `res x res` image per view.
@@ -163,13 +178,13 @@ impl Renderer {
     }
 
     async fn render_batch(&mut self, views: &[View<'_>]) -> Result<Vec<Image>> {
-        let layout = Layout { res: self.res, count: views.len() as u32 };
+        let layout = self.layout(views.len() as u32);
         if self.meshes.trim() {
             self.uploaded = self.meshes.static_len();
         }
         self.batch.build(&mut self.meshes, views, self.res);
         self.upload();
-        self.layers.reserve(&self.device, self.res, layout.count);
+        self.targets.prepare(&self.device, &layout);
         if std::mem::take(&mut self.readback_busy) {
             if let Some(b) = self.readback.get() {
                 b.unmap();
@@ -178,15 +193,16 @@ impl Renderer {
         self.readback.reserve(&self.device, layout.readback_size());
         let missing = || Error::Render("internal: GPU resource not allocated".into());
         let readback = self.readback.get().ok_or_else(missing)?;
-        let color = self.layers.color.as_ref().ok_or_else(missing)?;
+        let targets = self.targets.current().ok_or_else(missing)?;
 
         let mut encoder = self.device.create_command_encoder(&Default::default());
-        for i in 0..views.len() {
-            self.encode_view(&mut encoder, i)?;
+        for layer in 0..layout.layers {
+            self.encode_layer(&mut encoder, targets, &layout, layer)?;
         }
+        let (width, height) = layout.size();
         encoder.copy_texture_to_buffer(
             wgpu::TexelCopyTextureInfo {
-                texture: color,
+                texture: &targets.color,
                 mip_level: 0,
                 origin: wgpu::Origin3d::ZERO,
                 aspect: wgpu::TextureAspect::All,
@@ -196,10 +212,10 @@ impl Renderer {
                 layout: wgpu::TexelCopyBufferLayout {
                     offset: 0,
                     bytes_per_row: Some(layout.bytes_per_row()),
-                    rows_per_image: Some(self.res),
+                    rows_per_image: Some(height),
                 },
             },
-            wgpu::Extent3d { width: self.res, height: self.res, depth_or_array_layers: layout.count },
+            wgpu::Extent3d { width, height, depth_or_array_layers: layout.layers },
         );
         let submission = self.queue.submit([encoder.finish()]);
 
@@ -250,14 +266,19 @@ impl Renderer {
         }
     }
 
-    /// One render pass drawing view `i` into colour layer `i`.
-    fn encode_view(&self, encoder: &mut wgpu::CommandEncoder, i: usize) -> Result<()> {
+    /// One render pass drawing the views of atlas `layer`, each in its tile's viewport.
+    fn encode_layer(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        targets: &super::targets::Targets,
+        layout: &Layout,
+        layer: u32,
+    ) -> Result<()> {
         let missing = || Error::Render("internal: render target not allocated".into());
-        let color = self.layers.views.get(i).ok_or_else(missing)?;
-        let depth = self.layers.depth.as_ref().ok_or_else(missing)?;
+        let color = targets.views.get(layer as usize).ok_or_else(missing)?;
         let [r, g, b] = BACKGROUND;
         let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-            label: Some("regen view"),
+            label: Some("regen atlas"),
             color_attachments: &[Some(wgpu::RenderPassColorAttachment {
                 view: color,
                 depth_slice: None,
@@ -268,7 +289,7 @@ impl Renderer {
                 },
             })],
             depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                view: depth,
+                view: &targets.depth,
                 depth_ops: Some(wgpu::Operations {
                     load: wgpu::LoadOp::Clear(1.0),
                     store: wgpu::StoreOp::Discard,
@@ -279,10 +300,6 @@ impl Renderer {
             occlusion_query_set: None,
             multiview_mask: None,
         });
-        let draws = &self.batch.draws[self.batch.view_draws[i].clone()];
-        if draws.is_empty() {
-            return Ok(());
-        }
         let (Some(vb), Some(ib), Some(inst)) =
             (self.vertices.get(), self.indices.get(), self.instances.get())
         else {
@@ -292,10 +309,22 @@ impl Renderer {
         pass.set_vertex_buffer(0, vb.slice(..));
         pass.set_vertex_buffer(1, inst.slice(..));
         pass.set_index_buffer(ib.slice(..), wgpu::IndexFormat::Uint32);
-        for d in draws {
-            let m = self.meshes.ranges[d.mesh];
-            let indices = m.first_index..m.first_index + m.index_count;
-            pass.draw_indexed(indices, m.base_vertex, d.instances.clone());
+        let per_layer = layout.cols * layout.rows;
+        let first = layer * per_layer;
+        for i in first..(first + per_layer).min(layout.count) {
+            let draws = &self.batch.draws[self.batch.view_draws[i as usize].clone()];
+            if draws.is_empty() {
+                continue;
+            }
+            let (_, x, y) = layout.tile(i);
+            let res = layout.res;
+            pass.set_viewport(x as f32, y as f32, res as f32, res as f32, 0.0, 1.0);
+            pass.set_scissor_rect(x, y, res, res);
+            for d in draws {
+                let m = self.meshes.ranges[d.mesh];
+                let indices = m.first_index..m.first_index + m.index_count;
+                pass.draw_indexed(indices, m.base_vertex, d.instances.clone());
+            }
         }
         Ok(())
     }

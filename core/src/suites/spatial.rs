@@ -190,6 +190,7 @@ fn clear_spot(mut bowl: Body, bodies: &[Body]) -> Body {
         }
         bowl.pose.pos += (push.normalize_or(Vec2::X) * 0.002).extend(0.0);
     }
+    eprintln!("NUDGE {} {:.4}", bowl.name, (bowl.pose.pos - start).length());
     bowl
 }
 

@@ -13,6 +13,10 @@ use super::pose::Pose;
 use super::state::SimState;
 use crate::render::Camera;
 
+mod grasp;
+mod queries;
+mod settle;
+
 /// Penetration (metres) tolerated before a contact counts as interpenetration.
 pub const PENETRATION_TOL: f32 = 1e-3;
 /// Distance (metres) under which two bodies count as touching (predicates).
@@ -194,50 +198,6 @@ impl World {
         collide::distance(ba.colliders(), &ba.pose, bb.colliders(), &bb.pose, CONTACT_DIST) < CONTACT_DIST
     }
 
-    /// Whether the open hand with finger gap `gap` would penetrate any body if its TCP were at `tcp`
-    /// (world frame); bodies named in `ignore` are skipped. Used by planners.
-    pub fn hand_blocked_at(&self, tcp: &Pose, gap: f32, ignore: &[&str]) -> bool {
-        let hand = hand::hand_colliders(gap);
-        self.bodies.iter().any(|b| {
-            !ignore.contains(&b.name.as_str()) && collide::intersects(&hand, tcp, b.colliders(), &b.pose, PENETRATION_TOL)
-        })
-    }
-
-    /// Whether body `name` placed at `pose` would penetrate any other body except its support and
-    /// the bodies resting on it. Used by planners.
-    pub fn body_blocked_at(&self, name: &str, pose: &Pose) -> bool {
-        let Some(i) = self.body_index(name) else { return true };
-        let b = &self.bodies[i];
-        self.bodies.iter().enumerate().any(|(j, o)| {
-            j != i
-                && b.support != Some(j)
-                && o.support != Some(i)
-                && collide::intersects(b.colliders(), pose, o.colliders(), &o.pose, PENETRATION_TOL)
-        })
-    }
-
-    /// Names of the movable bodies that would lie between the fingers (gap `gap`) with the TCP at
-    /// `tcp`: what closing the gripper there could pinch. Used by planners.
-    pub fn between_fingers_at(&self, tcp: &Pose, gap: f32) -> Vec<&str> {
-        self.bodies
-            .iter()
-            .filter(|b| !matches!(b.kind, BodyKind::Static))
-            .filter(|b| hand::pinch_extent(tcp, &b.pose, b.colliders(), gap).is_some())
-            .map(|b| b.name.as_str())
-            .collect()
-    }
-
-    /// Names of the bodies the hand touches (within [`CONTACT_DIST`]), for diagnostics.
-    pub fn hand_contacts(&self) -> Vec<&str> {
-        let hand = hand::hand_colliders(self.gripper_gap());
-        let tcp = self.tcp_pose();
-        self.bodies
-            .iter()
-            .filter(|b| collide::distance(&hand, &tcp, b.colliders(), &b.pose, CONTACT_DIST) < CONTACT_DIST)
-            .map(|b| b.name.as_str())
-            .collect()
-    }
-
     /// The full mutable state.
     pub fn state(&self) -> SimState {
         let mut objects = Vec::new();
@@ -283,23 +243,11 @@ impl World {
         self.recompute_supports();
     }
 
-    /// Lets every free object fall until it rests (used after building an init state).
-    pub fn settle_all(&mut self) {
-        for _ in 0..200 {
-            self.moved = vec![true; self.bodies.len()];
-            if !self.settle(1.0) {
-                break;
-            }
-        }
-        self.recompute_supports();
-    }
-
     /// Advances one control step.
     pub fn step(&mut self, action: &Action) -> StepInfo {
         let a = action.clamped();
         self.moved.clear();
         self.moved.resize(self.bodies.len(), false);
-        let base_inv = self.robot_base.inverse();
         let tcp_base = kinematics::tcp_pose(&self.q, GRIPPER_TCP_OFFSET);
         let d_pos = Vec3::new(a[0], a[1], a[2]) * POS_SCALE;
         let d_rot = Quat::from_scaled_axis(Vec3::new(a[3], a[4], a[5]) * ROT_SCALE);
@@ -307,7 +255,6 @@ impl World {
         let target = Pose::new(target_pos, (d_rot * tcp_base.rot).normalize());
         let ik = self.ik.solve(&self.q, &target, GRIPPER_TCP_OFFSET);
         let q_new = ik.q;
-        let _ = base_inv;
 
         // Largest collision-free fraction of the joint motion.
         let old_tcp = self.tcp_pose();
@@ -420,177 +367,6 @@ impl World {
         Ok(pushes)
     }
 
-    /// Moves body `i` to `pose`, carrying whatever rests on it.
-    fn move_body(&mut self, i: usize, pose: Pose) {
-        let old = self.bodies[i].pose;
-        self.bodies[i].pose = pose;
-        if let Some(m) = self.moved.get_mut(i) {
-            *m = true;
-        }
-        let delta = pose.mul(&old.inverse());
-        let held = self.grasp.map(|g| g.body);
-        let riders: Vec<usize> = (0..self.bodies.len())
-            .filter(|&j| j != i && self.bodies[j].support == Some(i) && Some(j) != held)
-            .collect();
-        for j in riders {
-            let p = delta.mul(&self.bodies[j].pose);
-            self.move_body(j, p);
-        }
-    }
-
-    fn update_grasped(&mut self, old_tcp: &Pose, new_tcp: &Pose) {
-        let Some(g) = self.grasp else { return };
-        match g.kind {
-            GraspKind::Rigid(rel) => {
-                self.move_body(g.body, new_tcp.mul(&rel));
-                self.bodies[g.body].support = None;
-            }
-            GraspKind::Handle(point) => {
-                let body = &self.bodies[g.body];
-                let BodyKind::Articulated { joint, rest, q, .. } = body.kind.clone() else { return };
-                let dq = match joint {
-                    Joint::Prismatic { axis } => (new_tcp.pos - old_tcp.pos).dot(rest.rot * axis),
-                    Joint::Revolute { axis } => {
-                        let rel = (new_tcp.rot * old_tcp.rot.conjugate()).normalize();
-                        let ax = body.pose.rot * axis;
-                        2.0 * Vec3::new(rel.x, rel.y, rel.z).dot(ax).atan2(rel.w)
-                    }
-                };
-                let old_pose = self.bodies[g.body].pose;
-                self.bodies[g.body].set_joint_value(q + dq);
-                let new_pose = self.bodies[g.body].pose;
-                self.bodies[g.body].pose = old_pose;
-                self.move_body(g.body, new_pose);
-                let handle = self.bodies[g.body].pose.transform_point(point);
-                if handle.distance(new_tcp.pos) > SLIP_DIST {
-                    self.grasp = None;
-                }
-            }
-        }
-    }
-
-    /// Gripper command: close (> 0) pinches whatever lies between the fingers, open (<= 0) releases.
-    fn update_gripper(&mut self, cmd: f32, tcp: &Pose) -> bool {
-        if cmd <= 0.0 {
-            let released = self.grasp.take().is_some();
-            self.gripper = (self.gripper + GRIPPER_SPEED).min(GRIPPER_OPEN);
-            return released;
-        }
-        if self.grasp.is_some() {
-            return false;
-        }
-        let gap = self.gripper_gap();
-        let new_gap = hand::gap_of_units(self.gripper - GRIPPER_SPEED);
-        // The widest pinchable body between the fingers decides where they stop.
-        let mut best: Option<(usize, f32, f32)> = None;
-        for (i, b) in self.bodies.iter().enumerate() {
-            if matches!(b.kind, BodyKind::Static) {
-                continue;
-            }
-            if let Some((lo, hi)) = hand::pinch_extent(tcp, &b.pose, b.colliders(), gap) {
-                let reach = hi.max(-lo);
-                if reach * 2.0 >= new_gap && best.is_none_or(|(_, l, h)| reach > h.max(-l)) {
-                    best = Some((i, lo, hi));
-                }
-            }
-        }
-        match best {
-            None => {
-                self.gripper = (self.gripper - GRIPPER_SPEED).max(0.0);
-                false
-            }
-            Some((i, lo, hi)) => {
-                let width = (hi - lo).max(0.0);
-                self.gripper = hand::units_of_gap(width);
-                let body = &self.bodies[i];
-                if body.is_free() {
-                    // The closing fingers centre the body between them, unless that would push it
-                    // into something else (then they simply stop on it).
-                    let shift = tcp.transform_vector(Vec3::new(0.0, -(lo + hi) * 0.5, 0.0));
-                    let pose = Pose::new(body.pose.pos + shift, body.pose.rot);
-                    let clear = self.bodies.iter().enumerate().all(|(j, o)| {
-                        j == i
-                            || o.support == Some(i)
-                            || !collide::intersects(body.colliders(), &pose, o.colliders(), &o.pose, PENETRATION_TOL)
-                    });
-                    if clear {
-                        self.move_body(i, pose);
-                    }
-                    let rel = tcp.inverse().mul(&self.bodies[i].pose);
-                    self.bodies[i].support = None;
-                    self.grasp = Some(Grasp { body: i, kind: GraspKind::Rigid(rel) });
-                } else {
-                    let point = body.pose.inverse().transform_point(tcp.pos);
-                    self.grasp = Some(Grasp { body: i, kind: GraspKind::Handle(point) });
-                }
-                true
-            }
-        }
-    }
-
-    /// Drops every free, unheld body by up to `max_fall` onto whatever is below. Returns whether
-    /// anything moved.
-    fn settle(&mut self, max_fall: f32) -> bool {
-        let held = self.grasp.map(|g| g.body);
-        let restless = |i: usize| {
-            let b = &self.bodies[i];
-            let moved = |j: usize| self.moved.get(j).copied().unwrap_or(true);
-            b.support.is_none() || moved(i) || b.support.is_some_and(moved)
-        };
-        let mut order: Vec<usize> = (0..self.bodies.len())
-            .filter(|&i| self.bodies[i].is_free() && Some(i) != held && restless(i))
-            .collect();
-        order.sort_by(|&a, &b| self.bodies[a].aabb().mins.z.total_cmp(&self.bodies[b].aabb().mins.z));
-        let mut any = false;
-        for i in order {
-            let (drop, support) = self.drop_distance(i, max_fall);
-            if drop > 1e-6 {
-                let p = self.bodies[i].pose;
-                self.move_body(i, Pose::new(p.pos - Vec3::Z * drop, p.rot));
-                any = true;
-            }
-            self.bodies[i].support = support;
-        }
-        any
-    }
-
-    /// How far body `i` can fall (up to `max`) and what it lands on.
-    fn drop_distance(&self, i: usize, max: f32) -> (f32, Option<usize>) {
-        let b = &self.bodies[i];
-        let mut best = max;
-        let mut support = None;
-        let bb = b.aabb();
-        let swept = Aabb::new(bb.mins - Vec3::Z * (max + 1e-3), bb.maxs + Vec3::Z * LIFT_EPS);
-        for (j, o) in self.bodies.iter().enumerate() {
-            if j == i || o.support == Some(i) || !swept.intersects(&o.aabb()) {
-                continue;
-            }
-            // Cast from a little above so that resting (exactly touching) contacts are found.
-            let raised = Pose::new(b.pose.pos + Vec3::Z * LIFT_EPS, b.pose.rot);
-            let d = collide::cast(b.colliders(), &raised, -Vec3::Z, o.colliders(), &o.pose, best + LIFT_EPS + 1e-4)
-                - LIFT_EPS;
-            let d = d.max(0.0);
-            if d <= best + 1e-5 && d < max {
-                if d < best || support.is_none() {
-                    support = Some(j);
-                }
-                best = best.min(d);
-            }
-        }
-        (best.min(max), support)
-    }
-
-    fn recompute_supports(&mut self) {
-        let held = self.grasp.map(|g| g.body);
-        for i in 0..self.bodies.len() {
-            if self.bodies[i].is_free() && Some(i) != held {
-                let (_, s) = self.drop_distance(i, 2e-3);
-                self.bodies[i].support = s;
-            } else {
-                self.bodies[i].support = None;
-            }
-        }
-    }
 }
 
 fn lerp_q(a: &[f32; 7], b: &[f32; 7], t: f32) -> [f32; 7] {
