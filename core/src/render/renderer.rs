@@ -182,7 +182,9 @@ impl Renderer {
         if self.meshes.trim() {
             self.uploaded = self.meshes.static_len();
         }
+        let t0 = std::time::Instant::now();
         self.batch.build(&mut self.meshes, views, self.res);
+        let t1 = std::time::Instant::now();
         self.upload();
         self.targets.prepare(&self.device, &layout);
         if std::mem::take(&mut self.readback_busy) {
@@ -217,7 +219,9 @@ impl Renderer {
             },
             wgpu::Extent3d { width, height, depth_or_array_layers: layout.layers },
         );
+        let t2 = std::time::Instant::now();
         let submission = self.queue.submit([encoder.finish()]);
+        let t3 = std::time::Instant::now();
 
         let size = layout.readback_size();
         let (tx, rx) = oneshot::channel();
@@ -230,11 +234,14 @@ impl Renderer {
             .map_err(|e| Error::Render(format!("waiting for the GPU: {e}")))?;
         let mapped = rx.await.ok_or_else(|| Error::Render("read-back callback dropped".into()))?;
         mapped.map_err(|e| Error::Render(format!("mapping the read-back buffer: {e}")))?;
+        let t4 = std::time::Instant::now();
         let images = readback
             .get_mapped_range(..size)
             .map(|bytes| layout.extract(&bytes))
             .map_err(|e| Error::Render(format!("reading the read-back buffer: {e}")));
         readback.unmap();
+        let t5 = std::time::Instant::now();
+        prof([t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4]);
         self.readback_busy = false;
         self.check_errors()?;
         images
@@ -320,10 +327,17 @@ impl Renderer {
             let res = layout.res;
             pass.set_viewport(x as f32, y as f32, res as f32, res as f32, 0.0, 1.0);
             pass.set_scissor_rect(x, y, res, res);
+            let split = std::env::var_os("REGEN_SPLIT").is_some();
             for d in draws {
                 let m = self.meshes.ranges[d.mesh];
                 let indices = m.first_index..m.first_index + m.index_count;
-                pass.draw_indexed(indices, m.base_vertex, d.instances.clone());
+                if split {
+                    for k in d.instances.clone() {
+                        pass.draw_indexed(indices.clone(), m.base_vertex, k..k + 1);
+                    }
+                } else {
+                    pass.draw_indexed(indices, m.base_vertex, d.instances.clone());
+                }
             }
         }
         Ok(())
@@ -392,4 +406,21 @@ fn pipeline(device: &wgpu::Device) -> wgpu::RenderPipeline {
         multiview_mask: None,
         cache: None,
     })
+}
+
+static PROF: Mutex<([f64; 5], u32)> = Mutex::new(([0.0; 5], 0));
+fn prof(d: [std::time::Duration; 5]) {
+    if std::env::var_os("REGEN_PROF").is_none() {
+        return;
+    }
+    let mut p = PROF.lock().unwrap();
+    for k in 0..5 {
+        p.0[k] += d[k].as_secs_f64();
+    }
+    p.1 += 1;
+    if p.1 == 50 {
+        let ms = p.0.map(|x| x * 1e3 / 50.0);
+        eprintln!("PROF ms/call build {:.2} upload+encode {:.2} submit {:.2} wait {:.2} extract {:.2}", ms[0], ms[1], ms[2], ms[3], ms[4]);
+        *p = ([0.0; 5], 0);
+    }
 }

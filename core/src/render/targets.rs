@@ -205,13 +205,27 @@ mod tests {
     use super::*;
 
     #[test]
+    fn layouts_are_near_square_and_split_into_layers() {
+        let l = Layout::new(64, 64, 2048);
+        assert_eq!((l.cols, l.rows, l.layers, l.size()), (8, 8, 1, (512, 512)));
+        assert_eq!(l.tile(9), (0, 64, 64));
+        let l = Layout::new(512, 20, 2048);
+        assert_eq!((l.cols, l.rows, l.layers), (4, 4, 2));
+        assert_eq!(l.tile(17), (1, 512, 0));
+        let l = Layout::new(16, 1, 2048);
+        assert_eq!((l.cols, l.rows, l.layers, l.size()), (1, 1, 1, (16, 16)));
+        assert_eq!(Layout::new(32, 3, 2048).size(), (64, 64));
+    }
+
+    #[test]
     fn extract_drops_padding_and_alpha() {
-        let l = Layout { res: 16, count: 2 };
+        let l = Layout::new(16, 2, 2048);
+        assert_eq!((l.cols, l.rows, l.layers), (2, 1, 1));
         assert_eq!(l.bytes_per_row(), 256);
-        assert_eq!(l.readback_size(), 2 * 16 * 256);
+        assert_eq!(l.readback_size(), 16 * 256);
         let mut bytes = vec![0u8; l.readback_size() as usize];
-        // Layer 1, row 2, pixel 3.
-        let at = 16 * 256 + 2 * 256 + 3 * 4;
+        // View 1 (right tile), row 2, pixel 3.
+        let at = 2 * 256 + (16 + 3) * 4;
         bytes[at..at + 4].copy_from_slice(&[10, 20, 30, 255]);
         let images = l.extract(&bytes);
         assert_eq!(images.len(), 2);

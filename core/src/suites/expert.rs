@@ -278,8 +278,14 @@ impl Expert {
         let side_z = top + 0.022;
         let mut plan: Option<(Vec3, f32, Option<Vec2>)> = None;
         let only_target = |g: &Vec3, yaw: f32| {
-            let at = crate::sim::Pose::new(Vec3::new(g.x, g.y, z), down(yaw));
-            w.between_fingers_at(&at, MAX_GAP).iter().all(|n| *n == name)
+            // Margin added (LIBERO-Spatial): also check a 1 cm wider gap and the hand shifted by
+            // 4 mm, so a neighbour grazing the open fingers (a ramekin beside the bowl) is not
+            // pinched once noise moves the hand.
+            let shifts = [Vec2::ZERO, Vec2::X, Vec2::NEG_X, Vec2::Y, Vec2::NEG_Y];
+            shifts.iter().all(|d| {
+                let at = crate::sim::Pose::new(Vec3::new(g.x, g.y, z) + (*d * 0.004).extend(0.0), down(yaw));
+                w.between_fingers_at(&at, MAX_GAP + 0.01).iter().all(|n| *n == name)
+            })
         };
         for (g, yaw, _) in &candidates {
             if only_target(g, *yaw) && free(g.truncate(), *yaw, z, z + 0.09) {

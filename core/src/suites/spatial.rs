@@ -1,15 +1,19 @@
 //! LIBERO-Spatial: one scene, two identical black bowls; every task picks the bowl the instruction
 //! singles out by its location (`akita_black_bowl_1`) and places it on the plate.
 //!
-//! Deviations from LIBERO (documented, LIBERO-like rather than exact):
-//! - Our bowl and plate have straight walls (LIBERO's meshes taper), so footprints that overlap in
-//!   LIBERO's region centres (bowl "between plate and ramekin", "next to the plate") would
-//!   interpenetrate here: a bowl on the table is nudged (a few millimetres to ~2 cm) out of anything
-//!   it would overlap, see [`clear_spot`].
+//! Layout: LIBERO-Spatial's BDDL regions (`libero-facts.md` §1), robot base at [`BASE_X`] as in
+//! LIBERO-Goal (every bowl start and the plate lie 0.2–0.67 m from the base). Deviations from
+//! LIBERO (LIBERO-like rather than exact):
+//! - Our bowl and plate have straight walls (LIBERO's meshes taper), so footprints that overlap at
+//!   LIBERO's region centres (bowl "between the plate and the ramekin", "next to the plate") would
+//!   interpenetrate here: a bowl on the table moves to the nearest spot clear of everything else
+//!   (see [`clear_spot`]; typically 1–1.5 cm for those two regions, rarely up to ~4.5 cm).
 //! - Our cabinet's top drawer is lower than LIBERO's (a bowl does not fit under the cabinet top), so
-//!   the bowl "in the top drawer" sits in the part of the open drawer that is out of the carcass.
+//!   the bowl "in the top drawer" sits in the part of the open drawer outside the carcass, 1.2 cm
+//!   off the drawer's centre line away from the robot (room for the near finger).
+//! - The ramekin is a solid cylinder (Ø 0.089, h 0.042); the cookie box is LIBERO's size.
 
-use glam::{Vec2, Vec3};
+use glam::Vec3;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
@@ -154,8 +158,13 @@ fn place_bowl(name: &str, spot: Spot, bodies: &[Body], rng: &mut ChaCha8Rng) -> 
         Spot::CabinetTop => assets::black_bowl(name, site(CABINET, "top_side", rng), top(CABINET) + SPAWN_UP),
         Spot::Drawer => {
             let drawer = find(&format!("{CABINET}_top"));
-            let (pose, q) = drawer.map(|d| (d.pose, d.joint_value().unwrap_or(0.0))).unwrap_or((Pose::IDENTITY, 0.0));
-            let p = pose.transform_point(Vec3::new(DRAWER_BOWL_X + jitter(rng, 0.008), drawer_bowl_y(q), cabinet::DRAWER_FLOORS[0] + 0.006));
+            let (pose, q) =
+                drawer.map(|d| (d.pose, d.joint_value().unwrap_or(0.0))).unwrap_or((Pose::IDENTITY, 0.0));
+            let p = pose.transform_point(Vec3::new(
+                DRAWER_BOWL_X + jitter(rng, 0.008),
+                drawer_bowl_y(q),
+                cabinet::DRAWER_FLOORS[0] + 0.006,
+            ));
             assets::black_bowl(name, (p.x, p.y), p.z + SPAWN_UP)
         }
     }
@@ -173,27 +182,30 @@ fn drawer_bowl_y(q: f32) -> f32 {
     ((carcass_front - r) + (front_wall + r)) * 0.5
 }
 
-/// Moves a bowl on the table horizontally out of anything it would overlap (within
-/// [`CLEARANCE`]), in 2 mm steps away from the offending bodies' centres (at most 3 cm).
+/// Moves a bowl on the table to the nearest spot (2 mm rings, 24 directions, up to 5 cm away) where
+/// it keeps [`CLEARANCE`] from every other body; unchanged if none is found.
 fn clear_spot(mut bowl: Body, bodies: &[Body]) -> Body {
     let start = bowl.pose.pos;
-    for _ in 0..60 {
-        let mut push = Vec2::ZERO;
-        for b in bodies.iter().filter(|b| b.name != TABLE) {
-            if collide::intersects(bowl.colliders(), &bowl.pose, b.colliders(), &b.pose, -CLEARANCE) {
-                let c = (b.aabb().mins + b.aabb().maxs).truncate() * 0.5;
-                push += (bowl.pose.pos.truncate() - c).normalize_or(Vec2::X);
-            }
-        }
-        if push == Vec2::ZERO || (bowl.pose.pos - start).length() > 0.03 {
-            break;
-        }
-        bowl.pose.pos += (push.normalize_or(Vec2::X) * 0.002).extend(0.0);
+    let clear = |p: Vec3| {
+        let at = Pose::new(p, bowl.pose.rot);
+        !bodies.iter().any(|b| {
+            b.name != TABLE && collide::intersects(bowl.colliders(), &at, b.colliders(), &b.pose, -CLEARANCE)
+        })
+    };
+    let ring = |r: usize| {
+        let n = if r == 0 { 1 } else { 24 };
+        (0..n).map(move |k| {
+            let a = std::f32::consts::TAU * k as f32 / n as f32;
+            start + Vec3::new(a.cos(), a.sin(), 0.0) * (r as f32 * 0.002)
+        })
+    };
+    if let Some(p) = (0..=25).flat_map(ring).find(|p| clear(*p)) {
+        bowl.pose.pos = p;
     }
-    eprintln!("NUDGE {} {:.4}", bowl.name, (bowl.pose.pos - start).length());
     bowl
 }
 
+/// Height of a body's origin above its lowest point.
 fn origin_height(w: &World, body: &str) -> f32 {
     w.body(body).map(|b| b.pose.pos.z - b.aabb().mins.z).unwrap_or(0.0)
 }
@@ -207,7 +219,10 @@ pub fn plan(_id: usize, w: &World) -> Vec<Skill> {
         .unwrap_or((Vec3::new(0.06, 0.2, z), z, z));
     vec![
         Skill::Pick { body: BOWL.into(), mode: GraspMode::Rim, lift: 0.08 },
-        Skill::Place { center: Vec3::new(p.x, p.y, base + origin_height(w, BOWL) + 0.003), clear_z: top + 0.02 },
+        Skill::Place {
+            center: Vec3::new(p.x, p.y, base + origin_height(w, BOWL) + 0.003),
+            clear_z: top + 0.02,
+        },
         Skill::Retreat { to: Vec3::new(BASE_X + 0.42, 0.0, z + 0.25) },
     ]
 }
