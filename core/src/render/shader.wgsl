@@ -41,5 +41,7 @@ fn vs_main(v: VsIn) -> VsOut {
 
 @fragment
 fn fs_main(f: VsOut) -> @location(0) vec4<f32> {
-    return vec4<f32>(f.color, 1.0);
+    let n = normalize(f.normal);
+    let shade = AMBIENT + KEY * max(dot(n, KEY_DIR), 0.0) + FILL * max(dot(n, FILL_DIR), 0.0);
+    return vec4<f32>(min(f.color * shade, vec3<f32>(1.0)), 1.0);
 }

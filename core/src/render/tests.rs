@@ -218,22 +218,25 @@ fn bench_real_scenes() {
         }
     }
     println!("scene 0: {} prims {kinds:?}", scenes[0].0.len());
-    let secs: f64 = std::env::var("BENCH_SECS").ok().and_then(|s| s.parse().ok()).unwrap_or(3.0);
+    let reps: usize = std::env::var("BENCH_REPS").ok().and_then(|s| s.parse().ok()).unwrap_or(6);
     for res in [64, 128] {
         let mut r = renderer(res);
         r.render_blocking(&views).expect("warm-up");
-        let start = std::time::Instant::now();
-        let cpu0 = cpu_secs();
-        let mut frames = 0;
-        while start.elapsed().as_secs_f64() < secs {
-            frames += r.render_blocking(&views).expect("render").len();
+        let (mut best_wall, mut best_cpu) = (f64::MAX, f64::MAX);
+        for _ in 0..reps {
+            let start = std::time::Instant::now();
+            let cpu0 = cpu_secs();
+            for _ in 0..25 {
+                r.render_blocking(&views).expect("render");
+            }
+            best_wall = best_wall.min(start.elapsed().as_secs_f64());
+            best_cpu = best_cpu.min(cpu_secs() - cpu0);
         }
-        let fps = frames as f64 / start.elapsed().as_secs_f64();
-        let cpu = cpu_secs() - cpu0;
+        let frames = 25.0 * views.len() as f64;
         println!(
-            "real: res {res}, {} views: {fps:.0} frames/s, {:.0} frames per CPU-second",
-            views.len(),
-            frames as f64 / cpu
+            "real: res {res}: best {:.0} frames/s, {:.0} frames per CPU-second",
+            frames / best_wall,
+            frames / best_cpu
         );
     }
 }
