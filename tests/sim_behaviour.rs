@@ -1,16 +1,23 @@
 //! Behaviour of the quasi-static world through the public API: contact, grasp, release, push,
 //! drawers, knobs, predicates and determinism.
 
+use regen::glam::{Quat, Vec3};
 use regen::render::Camera;
 use regen::sim::{Action, Body, BodyKind, Part, Pose, Shape, World, WorldSpec, kinematics};
 use regen::suites::assets;
 use regen::suites::{Place, Predicate, Split, Suite, TaskId, run_expert};
-use regen::glam::{Quat, Vec3};
 
 const TABLE_Z: f32 = 0.9;
 
 fn camera() -> Camera {
-    Camera { eye: Vec3::new(1.0, 0.0, 1.5), target: Vec3::new(0.0, 0.0, 0.9), up: Vec3::Z, fov_y_deg: 50.0, near: 0.05, far: 4.0 }
+    Camera {
+        eye: Vec3::new(1.0, 0.0, 1.5),
+        target: Vec3::new(0.0, 0.0, 0.9),
+        up: Vec3::Z,
+        fov_y_deg: 50.0,
+        near: 0.05,
+        far: 4.0,
+    }
 }
 
 /// A table and one free box (4 x 4 x 6 cm) 0.40 m in front of the robot.

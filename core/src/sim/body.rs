@@ -77,10 +77,8 @@ pub struct Body {
 impl Body {
     /// A body from its parts.
     pub fn new(name: impl Into<String>, parts: Vec<Part>, pose: Pose, kind: BodyKind) -> Body {
-        let colliders: Vec<(Pose, SharedShape)> = parts
-            .iter()
-            .map(|p| (p.local.mul(&p.shape.parry_local()), p.shape.to_parry()))
-            .collect();
+        let colliders: Vec<(Pose, SharedShape)> =
+            parts.iter().map(|p| (p.local.mul(&p.shape.parry_local()), p.shape.to_parry())).collect();
         let mut local_aabb = Aabb::new_invalid();
         for (lp, s) in &colliders {
             local_aabb.merge(&s.compute_aabb(&lp.to_parry()));

@@ -55,7 +55,11 @@ impl World {
             if let Some(s) = segment(prev, p, if k < 4 { 0.045 } else { 0.038 }, ARM_COLOR) {
                 out.push(s);
             }
-            out.push(Primitive { shape: Shape::Ball { radius: 0.048 }, pose: Pose::from_pos(p), color: JOINT_COLOR });
+            out.push(Primitive {
+                shape: Shape::Ball { radius: 0.048 },
+                pose: Pose::from_pos(p),
+                color: JOINT_COLOR,
+            });
             prev = p;
         }
         let tcp = self.tcp_pose();

@@ -47,7 +47,12 @@ pub fn hand_colliders(gap: f32) -> Vec<(Pose, SharedShape)> {
 
 /// The pinch extent of a body between the fingers: the min and max TCP-frame y of the body's parts
 /// that overlap the finger pads (in x and z) and lie within the current gap.
-pub fn pinch_extent(tcp: &Pose, body_pose: &Pose, colliders: &[(Pose, SharedShape)], gap: f32) -> Option<(f32, f32)> {
+pub fn pinch_extent(
+    tcp: &Pose,
+    body_pose: &Pose,
+    colliders: &[(Pose, SharedShape)],
+    gap: f32,
+) -> Option<(f32, f32)> {
     let inv = tcp.inverse();
     let half_gap = gap * 0.5;
     let (zmin, zmax) = (FINGER_Z - FINGER_HALF.z, FINGER_Z + FINGER_HALF.z);

@@ -78,10 +78,7 @@ fn frames64(q: &[f64; DOF]) -> Frames {
 }
 
 fn to_pose(r: &DMat3, p: DVec3) -> Pose {
-    Pose {
-        pos: p.as_vec3(),
-        rot: DQuat::from_mat3(r).normalize().as_quat(),
-    }
+    Pose { pos: p.as_vec3(), rot: DQuat::from_mat3(r).normalize().as_quat() }
 }
 
 fn q64(q: &[f32; DOF]) -> [f64; DOF] {
@@ -149,11 +146,7 @@ pub fn jacobian(q: &[f32; DOF], tcp_offset: f32) -> [[f32; DOF]; 6] {
 pub fn clamp_to_limits(q: &[f32; DOF]) -> [f32; DOF] {
     let mut out = *q;
     for (v, &(lo, hi)) in out.iter_mut().zip(JOINT_LIMITS.iter()) {
-        *v = if v.is_finite() {
-            v.clamp(lo, hi)
-        } else {
-            0.0f32.clamp(lo, hi)
-        };
+        *v = if v.is_finite() { v.clamp(lo, hi) } else { 0.0f32.clamp(lo, hi) };
     }
     out
 }
@@ -184,8 +177,7 @@ mod tests {
     /// Angle between two rotation matrices, from their Frobenius distance (well conditioned).
     fn mat_angle(a: &Mat3, b: &Mat3) -> f32 {
         let d = *a - *b;
-        let f = (d.x_axis.length_squared() + d.y_axis.length_squared() + d.z_axis.length_squared())
-            .sqrt();
+        let f = (d.x_axis.length_squared() + d.y_axis.length_squared() + d.z_axis.length_squared()).sqrt();
         2.0 * (f / (2.0 * 2f32.sqrt())).min(1.0).asin()
     }
 
@@ -194,18 +186,9 @@ mod tests {
         // §5.3: joints (deg) -> flange (x, y, z mm, roll, pitch, yaw deg).
         let cases: [([f32; 7], [f32; 6]); 5] = [
             ([0.0; 7], [206.0, 0.0, 120.5, 180.0, 0.0, 0.0]),
-            (
-                [90.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-                [0.0, 206.0, 120.5, 180.0, 0.0, 90.0],
-            ),
-            (
-                [0.0, 0.0, 0.0, 90.0, 0.0, 90.0, 0.0],
-                [471.0, 0.0, 540.5, 180.0, 0.0, 0.0],
-            ),
-            (
-                [0.0, -30.0, 0.0, 60.0, 0.0, 90.0, 0.0],
-                [317.466, 0.0, 527.495, 180.0, 0.0, 0.0],
-            ),
+            ([90.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], [0.0, 206.0, 120.5, 180.0, 0.0, 90.0]),
+            ([0.0, 0.0, 0.0, 90.0, 0.0, 90.0, 0.0], [471.0, 0.0, 540.5, 180.0, 0.0, 0.0]),
+            ([0.0, -30.0, 0.0, 60.0, 0.0, 90.0, 0.0], [317.466, 0.0, 527.495, 180.0, 0.0, 0.0]),
             (
                 [10.0, 20.0, -15.0, 45.0, 5.0, 30.0, -20.0],
                 [431.068, -43.199, 148.788, 178.653, 4.801, 11.195],
@@ -215,20 +198,12 @@ mod tests {
             let q = deg.map(f32::to_radians);
             let p = flange_pose(&q);
             let want = Vec3::new(x, y, z) / 1000.0;
-            assert!(
-                (p.pos - want).length() < 0.5e-3,
-                "{deg:?}: {:?} vs {want:?}",
-                p.pos
-            );
+            assert!((p.pos - want).length() < 0.5e-3, "{deg:?}: {:?} vs {want:?}", p.pos);
             let r_want = Mat3::from_rotation_z(yaw.to_radians())
                 * Mat3::from_rotation_y(pitch.to_radians())
                 * Mat3::from_rotation_x(roll.to_radians());
             let ang = mat_angle(&Mat3::from_quat(p.rot), &r_want);
-            assert!(
-                ang < 0.1f32.to_radians(),
-                "{deg:?}: rotation off by {} deg",
-                ang.to_degrees()
-            );
+            assert!(ang < 0.1f32.to_radians(), "{deg:?}: rotation off by {} deg", ang.to_degrees());
             // The TCP is the flange moved along its own z.
             let t = tcp_pose(&q, GRIPPER_TCP_OFFSET);
             assert!((t.pos - (p.pos + p.rot * Vec3::Z * GRIPPER_TCP_OFFSET)).length() < 1e-6);
@@ -269,11 +244,7 @@ mod tests {
                 let w = dr.to_scaled_axis() / (2.0 * h);
                 let fd = [v.x, v.y, v.z, w.x, w.y, w.z];
                 for (row, want) in fd.iter().enumerate() {
-                    assert!(
-                        (j[row][i] - want).abs() < 1e-6,
-                        "J[{row}][{i}] {} vs {want}",
-                        j[row][i]
-                    );
+                    assert!((j[row][i] - want).abs() < 1e-6, "J[{row}][{i}] {} vs {want}", j[row][i]);
                 }
             }
             // The public f32 Jacobian is the same matrix.

@@ -54,8 +54,9 @@ impl Shape {
             Shape::Cuboid { half } => SharedShape::cuboid(half.x, half.y, half.z),
             Shape::Cylinder { half_height, radius } => SharedShape::cylinder(*half_height, *radius),
             Shape::Ball { radius } => SharedShape::ball(*radius),
-            Shape::ConvexHull { points } => SharedShape::convex_hull(points)
-                .unwrap_or_else(|| SharedShape::ball(1e-3)),
+            Shape::ConvexHull { points } => {
+                SharedShape::convex_hull(points).unwrap_or_else(|| SharedShape::ball(1e-3))
+            }
         }
     }
 

@@ -35,11 +35,23 @@ fn part(shape: Shape, x: f32, y: f32, z: f32, color: [f32; 3]) -> Part {
 /// A static box body (table, floor) whose top surface is at `top_z`.
 pub fn slab(name: &str, center_xy: (f32, f32), size: (f32, f32, f32), top_z: f32, color: [f32; 3]) -> Body {
     let pose = Pose::from_pos(Vec3::new(center_xy.0, center_xy.1, top_z - size.2 * 0.5));
-    Body::new(name, vec![part(Shape::cuboid(size.0, size.1, size.2), 0.0, 0.0, 0.0, color)], pose, BodyKind::Static)
+    Body::new(
+        name,
+        vec![part(Shape::cuboid(size.0, size.1, size.2), 0.0, 0.0, 0.0, color)],
+        pose,
+        BodyKind::Static,
+    )
 }
 
 /// A free box-shaped object (sizes x, y, z), resting on a surface at `base_z`.
-pub fn boxy(name: &str, size: (f32, f32, f32), at: (f32, f32), yaw: f32, base_z: f32, color: [f32; 3]) -> Body {
+pub fn boxy(
+    name: &str,
+    size: (f32, f32, f32),
+    at: (f32, f32),
+    yaw: f32,
+    base_z: f32,
+    color: [f32; 3],
+) -> Body {
     let parts = vec![part(Shape::cuboid(size.0, size.1, size.2), 0.0, 0.0, 0.0, color)];
     Body::new(name, parts, Pose::from_xyz_yaw(at.0, at.1, base_z + size.2 * 0.5, yaw), BodyKind::Free)
 }
@@ -53,12 +65,21 @@ pub fn can(name: &str, diameter: f32, height: f32, at: (f32, f32), base_z: f32, 
 /// A hollow round container (bowl, plate): a base disc of thickness `base_h` and a ring of wall
 /// segments. Its origin sits `origin_up` above its bottom, inside the base (as the MuJoCo assets'
 /// body origins, which LIBERO's `On` thresholds were written for).
-pub fn dish(name: &str, diameter: f32, height: f32, base_h: f32, at: (f32, f32), base_z: f32, color: [f32; 3]) -> Body {
+pub fn dish(
+    name: &str,
+    diameter: f32,
+    height: f32,
+    base_h: f32,
+    at: (f32, f32),
+    base_z: f32,
+    color: [f32; 3],
+) -> Body {
     let origin_up = base_h * 0.8;
     let r = diameter * 0.5;
     let wall = 0.006;
     let zc = height * 0.5 - origin_up;
-    let mut parts = vec![part(Shape::cylinder(diameter - 0.01, base_h), 0.0, 0.0, base_h * 0.5 - origin_up, color)];
+    let mut parts =
+        vec![part(Shape::cylinder(diameter - 0.01, base_h), 0.0, 0.0, base_h * 0.5 - origin_up, color)];
     let n = 14;
     let rm = r - wall * 0.5;
     let seg = TAU * rm / n as f32 * 1.08;
@@ -162,12 +183,31 @@ pub fn wooden_cabinet(name: &str, pose: Pose, open: [f32; 3]) -> Vec<Body> {
             part(Shape::cuboid(0.006, id, dh * 0.7), iw * 0.5 - 0.003, 0.0, floor + dh * 0.35, fc),
             part(Shape::cuboid(0.006, id, dh * 0.7), -iw * 0.5 + 0.003, 0.0, floor + dh * 0.35, fc),
             // Handle: a bar along x held by two posts.
-            part(Shape::cuboid(0.09, 0.01, 0.012), 0.0, -id * 0.5 - HANDLE_STANDOFF, zc, super::assets::color::METAL),
-            part(Shape::cuboid(0.01, HANDLE_STANDOFF, 0.01), 0.04, -id * 0.5 - HANDLE_STANDOFF * 0.5, zc, super::assets::color::METAL),
-            part(Shape::cuboid(0.01, HANDLE_STANDOFF, 0.01), -0.04, -id * 0.5 - HANDLE_STANDOFF * 0.5, zc, super::assets::color::METAL),
+            part(
+                Shape::cuboid(0.09, 0.01, 0.012),
+                0.0,
+                -id * 0.5 - HANDLE_STANDOFF,
+                zc,
+                super::assets::color::METAL,
+            ),
+            part(
+                Shape::cuboid(0.01, HANDLE_STANDOFF, 0.01),
+                0.04,
+                -id * 0.5 - HANDLE_STANDOFF * 0.5,
+                zc,
+                super::assets::color::METAL,
+            ),
+            part(
+                Shape::cuboid(0.01, HANDLE_STANDOFF, 0.01),
+                -0.04,
+                -id * 0.5 - HANDLE_STANDOFF * 0.5,
+                zc,
+                super::assets::color::METAL,
+            ),
         ];
         let rest = pose.mul(&Pose::from_pos(Vec3::new(0.0, t * 0.5 - 0.002, 0.0)));
-        let kind = BodyKind::Articulated { joint: Joint::Prismatic { axis: Vec3::Y }, rest, q: 0.0, range: RANGE };
+        let kind =
+            BodyKind::Articulated { joint: Joint::Prismatic { axis: Vec3::Y }, rest, q: 0.0, range: RANGE };
         let mut b = Body::new(format!("{name}_{suffix}"), parts, rest, kind).with_site(
             &format!("{suffix}_region"),
             Pose::from_pos(Vec3::new(0.0, 0.0, *region_z)),
@@ -202,7 +242,13 @@ pub fn flat_stove(name: &str, pose: Pose, knob: f32) -> Vec<Body> {
     let parts = vec![
         part(Shape::cuboid(bx, by, bz), 0.0, 0.0, bz * 0.5, super::assets::color::STOVE),
         part(Shape::cylinder(0.15, 0.004), 0.0, 0.0, bz + 0.002, super::assets::color::BURNER),
-        part(Shape::cuboid(0.05, 0.06, PLINTH_H), KNOB_OFFSET, 0.0, PLINTH_H * 0.5, super::assets::color::STOVE),
+        part(
+            Shape::cuboid(0.05, 0.06, PLINTH_H),
+            KNOB_OFFSET,
+            0.0,
+            PLINTH_H * 0.5,
+            super::assets::color::STOVE,
+        ),
     ];
     let base = Body::new(name, parts, pose, BodyKind::Static).with_site(
         "cook_region",
@@ -214,7 +260,8 @@ pub fn flat_stove(name: &str, pose: Pose, knob: f32) -> Vec<Body> {
         part(Shape::cuboid(0.006, KNOB_D * 0.5, 0.004), 0.0, KNOB_D * 0.25, KNOB_H + 0.002, [0.9, 0.1, 0.1]),
     ];
     let rest = pose.mul(&Pose::from_pos(Vec3::new(KNOB_OFFSET, 0.0, PLINTH_H)));
-    let kind = BodyKind::Articulated { joint: Joint::Revolute { axis: Vec3::Z }, rest, q: 0.0, range: KNOB_RANGE };
+    let kind =
+        BodyKind::Articulated { joint: Joint::Revolute { axis: Vec3::Z }, rest, q: 0.0, range: KNOB_RANGE };
     let mut k = Body::new(format!("{name}_knob"), knob_parts, rest, kind);
     k.set_joint_value(knob);
     vec![base, k]

@@ -21,7 +21,6 @@ pub struct ExpertRun {
     pub success: bool,
 }
 
-
 /// Runs the task's scripted expert from `init` for at most `max_steps` steps, stopping when the goal
 /// holds. `noise` scales the expert's randomness (0 = deterministic); `seed` seeds it.
 pub fn run_expert(task: &Task, init: InitState, max_steps: u32, noise: f32, seed: u64) -> ExpertRun {
@@ -87,7 +86,11 @@ impl ExpertRun {
 
 /// Renders (agentview, wrist) for each state of `world`'s task, in batches as large as the renderer
 /// allows. `world` is left in the last state.
-pub async fn render_states(world: &mut World, states: &[SimState], renderer: &mut Renderer) -> Result<Vec<(Image, Image)>> {
+pub async fn render_states(
+    world: &mut World,
+    states: &[SimState],
+    renderer: &mut Renderer,
+) -> Result<Vec<(Image, Image)>> {
     let per_call = (renderer.max_batch() / 2).max(1);
     let mut out = Vec::with_capacity(states.len());
     for chunk in states.chunks(per_call) {

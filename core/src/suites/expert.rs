@@ -200,7 +200,11 @@ impl Expert {
         }
         if self.noise > 0.0 {
             let s = 0.04 * self.noise;
-            d += Vec3::new(self.rng.random_range(-s..=s), self.rng.random_range(-s..=s), self.rng.random_range(-s..=s));
+            d += Vec3::new(
+                self.rng.random_range(-s..=s),
+                self.rng.random_range(-s..=s),
+                self.rng.random_range(-s..=s),
+            );
         }
         Action([d.x, d.y, d.z, r.x, r.y, r.z, if wp.close { 1.0 } else { -1.0 }])
     }
@@ -226,10 +230,16 @@ impl Expert {
         let cross_z = safe.max(to.z);
         let mut wps = Vec::new();
         if from.z < cross_z - 0.005 && (from - to).truncate().length() > 0.03 {
-            wps.push(Waypoint { tol: 0.01, ..Waypoint::oriented(Vec3::new(from.x, from.y, cross_z), w.tcp_pose().rot, close) });
+            wps.push(Waypoint {
+                tol: 0.01,
+                ..Waypoint::oriented(Vec3::new(from.x, from.y, cross_z), w.tcp_pose().rot, close)
+            });
         }
         if cross_z > to.z + 0.005 {
-            wps.push(Waypoint { tol: 0.01, ..Waypoint::oriented(Vec3::new(to.x, to.y, cross_z), rot, close) });
+            wps.push(Waypoint {
+                tol: 0.01,
+                ..Waypoint::oriented(Vec3::new(to.x, to.y, cross_z), rot, close)
+            });
         }
         wps.push(Waypoint::oriented(to, rot, close).dwell(1));
         wps
@@ -362,7 +372,8 @@ impl Expert {
         // Opening moves the drawer along -axis: that is "out" of the cabinet.
         let out = -axis_w;
         // The handle is the last-but-two part (bar) of a drawer body.
-        let bar = b.parts.iter().rev().nth(2).map(|p| b.pose.transform_point(p.local.pos)).unwrap_or(b.pose.pos);
+        let bar =
+            b.parts.iter().rev().nth(2).map(|p| b.pose.transform_point(p.local.pos)).unwrap_or(b.pose.pos);
         // Grasp the bar from the front: approach axis into the cabinet, fingers closing vertically.
         let tz = -out;
         let ty = Vec3::Z;
@@ -441,12 +452,16 @@ fn overhang_escape(w: &World, name: &str) -> Vec3 {
         .filter(|o| o.name != name && o.aabb().mins.z >= bb.maxs.z - 0.002)
         // Added (LIBERO-Spatial): the AABB of a turned fixture (drawers of a cabinet at yaw 2.7)
         // covers bodies beside it; keep only bodies really above this one (a vertical cast hits).
-        .filter(|o| crate::sim::collide::cast(b.colliders(), &b.pose, Vec3::Z, o.colliders(), &o.pose, 0.3) < 0.3)
+        .filter(|o| {
+            crate::sim::collide::cast(b.colliders(), &b.pose, Vec3::Z, o.colliders(), &o.pose, 0.3) < 0.3
+        })
         .map(|o| o.aabb())
         .collect();
     let covered = |shift: Vec2| {
         let (lo, hi) = (bb.mins.truncate() + shift, bb.maxs.truncate() + shift);
-        overhangs.iter().any(|ob| lo.x < ob.maxs.x && hi.x > ob.mins.x && lo.y < ob.maxs.y && hi.y > ob.mins.y)
+        overhangs
+            .iter()
+            .any(|ob| lo.x < ob.maxs.x && hi.x > ob.mins.x && lo.y < ob.maxs.y && hi.y > ob.mins.y)
     };
     if !covered(Vec2::ZERO) {
         return Vec3::ZERO;

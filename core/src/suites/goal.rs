@@ -42,7 +42,8 @@ const TABLE: &str = "main_table";
 
 /// The goal of task `id`.
 pub fn goal(id: usize) -> Vec<Predicate> {
-    let site = |body: &str, site: &str, fixture| Place::Site { body: body.into(), site: site.into(), fixture };
+    let site =
+        |body: &str, site: &str, fixture| Place::Site { body: body.into(), site: site.into(), fixture };
     match id {
         0 => vec![Predicate::Open(format!("{CABINET}_middle"))],
         1 => vec![Predicate::On(BOWL.into(), site(STOVE, "cook_region", true))],
@@ -71,13 +72,24 @@ pub fn scene(_id: usize, rng: &mut ChaCha8Rng) -> Scene {
     let stove = j((-0.41, 0.21), 0.01);
     let rack = j((-0.26, -0.26), 0.01);
     let mut bodies = vec![table];
-    bodies.extend(assets::wooden_cabinet(CABINET, Pose::from_xyz_yaw(cab.0, cab.1, z, std::f32::consts::PI), [0.0; 3]));
+    bodies.extend(assets::wooden_cabinet(
+        CABINET,
+        Pose::from_xyz_yaw(cab.0, cab.1, z, std::f32::consts::PI),
+        [0.0; 3],
+    ));
     bodies.extend(assets::flat_stove(STOVE, Pose::from_xyz_yaw(stove.0, stove.1, z, 0.0), 0.0));
     bodies.push(assets::wine_rack(RACK, Pose::from_xyz_yaw(rack.0, rack.1, z, std::f32::consts::PI)));
     bodies.push(assets::plate(PLATE, j((0.05, -0.02), 0.015), z));
     bodies.push(assets::black_bowl(BOWL, j((-0.09, 0.0), 0.015), z));
     bodies.push(assets::bottle(BOTTLE, j((-0.20, -0.05), 0.015), z, [0.1, 0.35, 0.15]));
-    bodies.push(assets::boxy(CHEESE, (0.081, 0.043, 0.018), j((-0.05, 0.13), 0.015), 0.0, z, [0.55, 0.75, 0.95]));
+    bodies.push(assets::boxy(
+        CHEESE,
+        (0.081, 0.043, 0.018),
+        j((-0.05, 0.13), 0.015),
+        0.0,
+        z,
+        [0.55, 0.75, 0.95],
+    ));
     Scene { bodies, robot_base: Pose::from_pos(Vec3::new(BASE_X, 0.0, z)), surface_z: z, joint_noise: 0.03 }
 }
 
@@ -113,7 +125,10 @@ pub fn plan(id: usize, w: &World) -> Vec<Skill> {
                 .unwrap_or(((0.0, 0.0), z));
             vec![
                 pick(BOWL, GraspMode::Rim),
-                Skill::Place { center: Vec3::new(c.0, c.1, surface + origin_height(w, BOWL) + 0.003), clear_z: surface + 0.04 },
+                Skill::Place {
+                    center: Vec3::new(c.0, c.1, surface + origin_height(w, BOWL) + 0.003),
+                    clear_z: surface + 0.04,
+                },
             ]
         }
         2 | 4 => {
@@ -121,7 +136,10 @@ pub fn plan(id: usize, w: &World) -> Vec<Skill> {
             let (body, mode) = if id == 2 { (BOTTLE, GraspMode::Side) } else { (BOWL, GraspMode::Rim) };
             vec![
                 pick(body, mode),
-                Skill::Place { center: Vec3::new(c.0, c.1, top + origin_height(w, body) + 0.003), clear_z: top + 0.03 },
+                Skill::Place {
+                    center: Vec3::new(c.0, c.1, top + origin_height(w, body) + 0.003),
+                    clear_z: top + 0.03,
+                },
             ]
         }
         3 => {
@@ -142,7 +160,10 @@ pub fn plan(id: usize, w: &World) -> Vec<Skill> {
             let p = w.body(PLATE).map(|b| b.pose.pos).unwrap_or(Vec3::ZERO);
             vec![
                 Skill::Pick { body: PLATE.into(), mode: GraspMode::Rim, lift: 0.004 },
-                Skill::Place { center: Vec3::new((x0 + x1) * 0.5, (y0 + y1) * 0.5 + 0.005, p.z + 0.002), clear_z: z + 0.003 },
+                Skill::Place {
+                    center: Vec3::new((x0 + x1) * 0.5, (y0 + y1) * 0.5 + 0.005, p.z + 0.002),
+                    clear_z: z + 0.003,
+                },
             ]
         }
         6 => {
@@ -150,7 +171,10 @@ pub fn plan(id: usize, w: &World) -> Vec<Skill> {
             let base = w.body(BOWL).map(|b| b.aabb().mins.z).unwrap_or(z) + 0.005;
             vec![
                 pick(CHEESE, GraspMode::Side),
-                Skill::Place { center: Vec3::new(bx, by, base + origin_height(w, CHEESE) + 0.003), clear_z: top_of(w, BOWL) + 0.02 },
+                Skill::Place {
+                    center: Vec3::new(bx, by, base + origin_height(w, CHEESE) + 0.003),
+                    clear_z: top_of(w, BOWL) + 0.02,
+                },
             ]
         }
         7 => vec![Skill::Knob { body: format!("{STOVE}_knob"), by: 0.9 }],
@@ -159,7 +183,10 @@ pub fn plan(id: usize, w: &World) -> Vec<Skill> {
             let base = w.body(PLATE).map(|b| b.aabb().mins.z).unwrap_or(z) + 0.005;
             vec![
                 pick(BOWL, GraspMode::Rim),
-                Skill::Place { center: Vec3::new(px, py, base + origin_height(w, BOWL) + 0.003), clear_z: top_of(w, PLATE) + 0.02 },
+                Skill::Place {
+                    center: Vec3::new(px, py, base + origin_height(w, BOWL) + 0.003),
+                    clear_z: top_of(w, PLATE) + 0.02,
+                },
             ]
         }
         _ => {
@@ -170,7 +197,10 @@ pub fn plan(id: usize, w: &World) -> Vec<Skill> {
                 .unwrap_or(((0.0, 0.0), z));
             vec![
                 pick(BOTTLE, GraspMode::Side),
-                Skill::Place { center: Vec3::new(c.0, c.1, surface + origin_height(w, BOTTLE) + 0.003), clear_z: surface + 0.05 },
+                Skill::Place {
+                    center: Vec3::new(c.0, c.1, surface + origin_height(w, BOTTLE) + 0.003),
+                    clear_z: surface + 0.05,
+                },
             ]
         }
     };

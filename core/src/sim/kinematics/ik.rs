@@ -3,9 +3,7 @@
 use glam::{DMat3, DQuat, DVec3};
 
 use super::linalg::{chol_solve6, cholesky6, mul_jty, mul_jv, normal_matrix};
-use super::{
-    DOF, Frames, JOINT_LIMITS, READY_JOINTS, clamp_to_limits, frames64, jacobian64, q64, tcp64,
-};
+use super::{DOF, Frames, JOINT_LIMITS, READY_JOINTS, clamp_to_limits, frames64, jacobian64, q64, tcp64};
 use crate::sim::pose::Pose;
 
 /// The outcome of [`IkSolver::solve`].
@@ -84,11 +82,7 @@ fn pose_error(r: &DMat3, p: DVec3, tq: DQuat, tp: DVec3) -> (DVec3, DVec3) {
     }
     let v = DVec3::new(qe.x, qe.y, qe.z);
     let s = v.length();
-    let rot = if s > 1e-12 {
-        v * (2.0 * s.atan2(qe.w) / s)
-    } else {
-        v * 2.0
-    };
+    let rot = if s > 1e-12 { v * (2.0 * s.atan2(qe.w) / s) } else { v * 2.0 };
     (tp - p, rot)
 }
 
@@ -135,13 +129,7 @@ impl Problem {
         let (r, p) = tcp64(&frames, self.off);
         let (ep, er) = pose_error(&r, p, self.tq, self.tp);
         let cost = ep.length_squared() + self.w * self.w * er.length_squared();
-        State {
-            q,
-            frames,
-            ep,
-            er,
-            cost,
-        }
+        State { q, frames, ep, er, cost }
     }
 
     fn within(&self, s: &State) -> bool {
@@ -223,11 +211,7 @@ impl Problem {
         let mut z = [0.0; DOF];
         for (i, zi) in z.iter_mut().enumerate() {
             let r = f64::from(rest[i]);
-            let r = if r.is_finite() {
-                r.clamp(self.lim[i].0, self.lim[i].1)
-            } else {
-                s.q[i]
-            };
+            let r = if r.is_finite() { r.clamp(self.lim[i].0, self.lim[i].1) } else { s.q[i] };
             *zi = gain * (r - s.q[i]);
         }
         let biggest = z.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -271,22 +255,12 @@ impl IkSolver {
         let out = |q: &[f64; DOF]| clamp_to_limits(&q.map(|v| v as f32));
         let finite = target.pos.is_finite() && target.rot.is_finite() && tcp_offset.is_finite();
         let (inf, converged, iters) = (f32::INFINITY, false, 0);
-        let bail = IkResult {
-            q: out(&q),
-            pos_err: inf,
-            rot_err: inf,
-            converged,
-            iters,
-        };
+        let bail = IkResult { q: out(&q), pos_err: inf, rot_err: inf, converged, iters };
         if !finite || target.rot.length() < 1e-6 {
             return bail;
         }
         let pick = |v: f32, default: f64| {
-            if v.is_finite() && v > 0.0 {
-                f64::from(v)
-            } else {
-                default
-            }
+            if v.is_finite() && v > 0.0 { f64::from(v) } else { default }
         };
         let pb = Problem {
             tq: target.rot.as_dquat().normalize(),
@@ -353,9 +327,7 @@ mod tests {
     use std::f32::consts::PI;
 
     fn within_limits(q: &[f32; DOF]) -> bool {
-        q.iter()
-            .zip(JOINT_LIMITS)
-            .all(|(v, (lo, hi))| v.is_finite() && *v >= lo && *v <= hi)
+        q.iter().zip(JOINT_LIMITS).all(|(v, (lo, hi))| v.is_finite() && *v >= lo && *v <= hi)
     }
 
     /// Position and rotation error of `q` against `target`, recomputed independently.
@@ -375,10 +347,7 @@ mod tests {
             let seed: [f32; DOF] = std::array::from_fn(|i| q_true[i] + rng.range(-0.3, 0.3));
             let r = ik.solve(&seed, &target, GRIPPER_TCP_OFFSET);
             let (pe, re) = errors(&r.q, &target);
-            assert!(
-                r.converged && pe < 1e-3 && re < 0.01,
-                "case {k}: {q_true:?} -> {r:?} ({pe}, {re})"
-            );
+            assert!(r.converged && pe < 1e-3 && re < 0.01, "case {k}: {q_true:?} -> {r:?} ({pe}, {re})");
             assert!(within_limits(&r.q), "case {k}: {r:?}");
             total += r.iters;
         }
@@ -393,11 +362,7 @@ mod tests {
         let mut worst = 0;
         for k in 0..200 {
             let s = k as f32 * 0.05;
-            let pos = Vec3::new(
-                0.45 + 0.1 * s.cos(),
-                0.2 * (0.7 * s).sin(),
-                0.15 + 0.1 * (1.3 * s).sin(),
-            );
+            let pos = Vec3::new(0.45 + 0.1 * s.cos(), 0.2 * (0.7 * s).sin(), 0.15 + 0.1 * (1.3 * s).sin());
             let rot = Quat::from_rotation_z(0.5 * (0.3 * s).sin()) * Quat::from_rotation_x(PI);
             let r = ik.solve(&q, &Pose::new(pos, rot), GRIPPER_TCP_OFFSET);
             assert!(r.converged, "step {k}: {r:?}");
@@ -411,34 +376,20 @@ mod tests {
     fn unreachable_target_gives_clipped_best_effort() {
         let ik = IkSolver::default();
         let far = Pose::new(Vec3::new(2.0, 0.3, 0.5), Quat::from_rotation_x(PI));
-        for q0 in [
-            READY_JOINTS,
-            [0.0; DOF],
-            [1.0, 2.0, -1.0, 3.9, 0.5, 3.1, 6.0],
-        ] {
+        for q0 in [READY_JOINTS, [0.0; DOF], [1.0, 2.0, -1.0, 3.9, 0.5, 3.1, 6.0]] {
             let r = ik.solve(&q0, &far, GRIPPER_TCP_OFFSET);
             assert!(!r.converged && within_limits(&r.q), "{r:?}");
             assert!(r.pos_err.is_finite() && r.pos_err > 1.0 && r.rot_err.is_finite());
             // Best effort: the arm reaches toward the target.
             let (pe, _) = errors(&r.q, &far);
-            assert!(
-                (pe - r.pos_err).abs() < 1e-4 && pe < far.pos.length() - 0.5,
-                "{pe}"
-            );
+            assert!((pe - r.pos_err).abs() < 1e-4 && pe < far.pos.length() - 0.5, "{pe}");
         }
         // Seeds outside the limits, or with NaNs, still give finite, in-limit answers.
         let target = tcp_pose(&READY_JOINTS, GRIPPER_TCP_OFFSET);
-        let r = ik.solve(
-            &[9.0, -3.0, f32::NAN, 5.0, 0.0, -2.0, f32::INFINITY],
-            &target,
-            GRIPPER_TCP_OFFSET,
-        );
+        let r = ik.solve(&[9.0, -3.0, f32::NAN, 5.0, 0.0, -2.0, f32::INFINITY], &target, GRIPPER_TCP_OFFSET);
         assert!(within_limits(&r.q) && r.pos_err.is_finite(), "{r:?}");
-        let r = ik.solve(
-            &[f32::NAN, -0.2, f32::INFINITY, 1.0, f32::NAN, 1.2, 0.1],
-            &target,
-            GRIPPER_TCP_OFFSET,
-        );
+        let r =
+            ik.solve(&[f32::NAN, -0.2, f32::INFINITY, 1.0, f32::NAN, 1.2, 0.1], &target, GRIPPER_TCP_OFFSET);
         assert!(within_limits(&r.q) && r.converged, "{r:?}");
     }
 
@@ -447,14 +398,8 @@ mod tests {
         let ik = IkSolver::default();
         let q0 = [0.1, 0.2, 0.3, 1.4, 0.5, 0.6, 0.7];
         let nan = Pose::new(Vec3::new(f32::NAN, 0.0, 0.3), Quat::IDENTITY);
-        let inf_rot = Pose::new(
-            Vec3::new(0.4, 0.0, 0.3),
-            Quat::from_xyzw(f32::INFINITY, 0.0, 0.0, 1.0),
-        );
-        let zero_rot = Pose::new(
-            Vec3::new(0.4, 0.0, 0.3),
-            Quat::from_xyzw(0.0, 0.0, 0.0, 0.0),
-        );
+        let inf_rot = Pose::new(Vec3::new(0.4, 0.0, 0.3), Quat::from_xyzw(f32::INFINITY, 0.0, 0.0, 1.0));
+        let zero_rot = Pose::new(Vec3::new(0.4, 0.0, 0.3), Quat::from_xyzw(0.0, 0.0, 0.0, 0.0));
         for t in [nan, inf_rot, zero_rot] {
             let r = ik.solve(&q0, &t, GRIPPER_TCP_OFFSET);
             assert_eq!(r.q, q0);
@@ -467,11 +412,7 @@ mod tests {
     #[test]
     fn ready_joints_point_down_at_the_table() {
         let t = tcp_pose(&READY_JOINTS, GRIPPER_TCP_OFFSET);
-        assert!(
-            t.pos.distance(Vec3::new(0.40, 0.0, 0.25)) < 1e-3,
-            "{:?}",
-            t.pos
-        );
+        assert!(t.pos.distance(Vec3::new(0.40, 0.0, 0.25)) < 1e-3, "{:?}", t.pos);
         assert!((t.rot * Vec3::Z).dot(-Vec3::Z) > 0.1f32.to_radians().cos());
         // Elbow up: the elbow (frame 4) is above both the shoulder (frame 2) and the wrist (frame 6).
         let f = link_frames(&READY_JOINTS);
@@ -483,12 +424,7 @@ mod tests {
         // It is (to within tolerance) the IK solution from the documented seed.
         let seed = [0.0, 0.0, 0.0, PI / 2.0, 0.0, PI / 2.0, 0.0];
         let target = Pose::new(Vec3::new(0.40, 0.0, 0.25), Quat::from_rotation_x(PI));
-        let ik = IkSolver {
-            rest: seed,
-            pos_tol: 1e-6,
-            rot_tol: 1e-6,
-            ..Default::default()
-        };
+        let ik = IkSolver { rest: seed, pos_tol: 1e-6, rot_tol: 1e-6, ..Default::default() };
         let r = ik.solve(&seed, &target, GRIPPER_TCP_OFFSET);
         assert!(r.converged);
         for (a, b) in r.q.iter().zip(READY_JOINTS) {

@@ -76,7 +76,13 @@ impl World {
                     let clear = self.bodies.iter().enumerate().all(|(j, o)| {
                         j == i
                             || o.support == Some(i)
-                            || !collide::intersects(body.colliders(), &pose, o.colliders(), &o.pose, PENETRATION_TOL)
+                            || !collide::intersects(
+                                body.colliders(),
+                                &pose,
+                                o.colliders(),
+                                &o.pose,
+                                PENETRATION_TOL,
+                            )
                     });
                     if clear {
                         self.move_body(i, pose);

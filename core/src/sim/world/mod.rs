@@ -237,7 +237,8 @@ impl World {
         }
         self.grasp = s.grasped.as_ref().and_then(|(name, pose)| {
             let i = self.body_index(name)?;
-            let kind = if self.bodies[i].is_free() { GraspKind::Rigid(*pose) } else { GraspKind::Handle(pose.pos) };
+            let kind =
+                if self.bodies[i].is_free() { GraspKind::Rigid(*pose) } else { GraspKind::Handle(pose.pos) };
             Some(Grasp { body: i, kind })
         });
         self.recompute_supports();
@@ -366,7 +367,6 @@ impl World {
         }
         Ok(pushes)
     }
-
 }
 
 fn lerp_q(a: &[f32; 7], b: &[f32; 7], t: f32) -> [f32; 7] {

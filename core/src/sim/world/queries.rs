@@ -8,7 +8,8 @@ impl World {
     pub fn hand_blocked_at(&self, tcp: &Pose, gap: f32, ignore: &[&str]) -> bool {
         let hand = hand::hand_colliders(gap);
         self.bodies.iter().any(|b| {
-            !ignore.contains(&b.name.as_str()) && collide::intersects(&hand, tcp, b.colliders(), &b.pose, PENETRATION_TOL)
+            !ignore.contains(&b.name.as_str())
+                && collide::intersects(&hand, tcp, b.colliders(), &b.pose, PENETRATION_TOL)
         })
     }
 

@@ -54,8 +54,14 @@ impl World {
             }
             // Cast from a little above so that resting (exactly touching) contacts are found.
             let raised = Pose::new(b.pose.pos + Vec3::Z * LIFT_EPS, b.pose.rot);
-            let d = collide::cast(b.colliders(), &raised, -Vec3::Z, o.colliders(), &o.pose, best + LIFT_EPS + 1e-4)
-                - LIFT_EPS;
+            let d = collide::cast(
+                b.colliders(),
+                &raised,
+                -Vec3::Z,
+                o.colliders(),
+                &o.pose,
+                best + LIFT_EPS + 1e-4,
+            ) - LIFT_EPS;
             let d = d.max(0.0);
             if d <= best + 1e-5 && d < max {
                 if d < best || support.is_none() {
