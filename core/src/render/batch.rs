@@ -7,7 +7,7 @@ use std::ops::Range;
 
 use glam::{Mat3, Mat4, Vec3};
 
-use super::mesh::{CUBE, LODS, MeshLibrary, SEGMENTS, cylinder, sphere};
+use super::mesh::{CUBE, CYLINDER, MeshLibrary, SPHERE};
 use super::scene::{Camera, Primitive, View};
 use crate::sim::Shape;
 
@@ -73,28 +73,28 @@ fn mesh_of(meshes: &mut MeshLibrary, p: &Primitive, camera: &Camera, focal: f32)
         Shape::Cuboid { half } => (CUBE, half.abs()),
         Shape::Cylinder { half_height, radius } => {
             let (r, h) = (radius.abs(), half_height.abs());
-            (cylinder(lod(camera, focal, p.pose.pos, r, r.max(h))), Vec3::new(r, r, h))
+            (CYLINDER[lod(camera, focal, p.pose.pos, r, r.max(h))], Vec3::new(r, r, h))
         }
         Shape::Ball { radius } => {
             let r = radius.abs();
-            (sphere(lod(camera, focal, p.pose.pos, r, r)), Vec3::splat(r))
+            (SPHERE[lod(camera, focal, p.pose.pos, r, r)], Vec3::splat(r))
         }
         Shape::ConvexHull { points } => (meshes.hull(points)?, Vec3::ONE),
     })
 }
 
-/// Largest distance, pixels, between a curved surface and its tessellation.
-const MAX_ERROR_PX: f32 = 0.5;
-
-/// Level of detail (0 = coarse) of a curved shape of `radius` and bounding `extent` centred at `pos`:
-/// the coarsest whose polygon stays within [`MAX_ERROR_PX`] of the circle of its projected radius
-/// (`focal` = focal length in pixels).
+/// Level of detail (0 = coarse) of a curved shape of `radius` and bounding `extent` centred at `pos`,
+/// from its projected radius in pixels (`focal` = focal length in pixels).
 fn lod(camera: &Camera, focal: f32, pos: Vec3, radius: f32, extent: f32) -> usize {
     let dist = (pos - camera.eye).length() - extent;
     let px = radius * focal / dist.max(camera.near.max(1e-6));
-    // A chord of a circle of radius r spanning 2 pi / n is r (1 - cos(pi / n)) inside it.
-    let fits = |&n: &u32| px * (1.0 - (std::f32::consts::PI / n as f32).cos()) <= MAX_ERROR_PX;
-    SEGMENTS.iter().position(fits).unwrap_or(LODS - 1)
+    if px < 4.0 {
+        0
+    } else if px < 20.0 {
+        1
+    } else {
+        2
+    }
 }
 
 /// The instance data of `p` drawn with a unit mesh scaled by `scale`.
@@ -148,8 +148,8 @@ mod tests {
             batch.draws,
             vec![
                 Draw { mesh: CUBE, instances: 0..2 },
-                Draw { mesh: sphere(2), instances: 2..3 },
-                Draw { mesh: sphere(2), instances: 3..4 },
+                Draw { mesh: SPHERE[1], instances: 2..3 },
+                Draw { mesh: SPHERE[1], instances: 3..4 },
             ]
         );
         assert_eq!(batch.view_draws, vec![0..2, 2..3]);

@@ -14,11 +14,12 @@ use glam::Vec3;
 /// One vertex: position (3) then normal (3), local frame.
 pub(crate) type Vertex = [f32; 6];
 
-/// Segments around a cylinder or a sphere (which has half as many rings), per level of detail
-/// (coarse to fine).
-pub(crate) const SEGMENTS: [u32; LODS] = [6, 8, 12, 16, 24, 32, 48, 64];
+/// Segments around a cylinder, per level of detail (coarse to fine).
+pub(crate) const CYLINDER_SEGMENTS: [u32; LODS] = [10, 24, 48];
+/// (segments, rings) of a sphere, per level of detail.
+pub(crate) const SPHERE_SEGMENTS: [(u32, u32); LODS] = [(8, 5), (16, 10), (32, 16)];
 /// Number of levels of detail of the curved unit meshes.
-pub(crate) const LODS: usize = 8;
+pub(crate) const LODS: usize = 3;
 /// Beyond this many stored vertices the hull cache is dropped and rebuilt on demand.
 const MAX_VERTICES: usize = 1 << 20;
 
@@ -35,14 +36,10 @@ pub(crate) struct MeshRange {
 
 /// Mesh id of the unit cube [-1, 1]^3.
 pub(crate) const CUBE: usize = 0;
-/// Mesh id of the unit cylinder along z (radius 1, z in [-1, 1]) at level of detail `lod`.
-pub(crate) const fn cylinder(lod: usize) -> usize {
-    1 + lod
-}
-/// Mesh id of the unit sphere at level of detail `lod`.
-pub(crate) const fn sphere(lod: usize) -> usize {
-    1 + LODS + lod
-}
+/// Mesh ids of the unit cylinder along z (radius 1, z in [-1, 1]), coarse to fine.
+pub(crate) const CYLINDER: [usize; LODS] = [1, 2, 3];
+/// Mesh ids of the unit sphere, coarse to fine.
+pub(crate) const SPHERE: [usize; LODS] = [4, 5, 6];
 
 /// A hull's points and its mesh id (`None` when degenerate).
 type CachedHull = (Vec<Vec3>, Option<usize>);
@@ -73,15 +70,15 @@ impl MeshLibrary {
         };
         let (v, i) = unit_cube();
         lib.push(&v, &i);
-        for segments in SEGMENTS {
+        for segments in CYLINDER_SEGMENTS {
             let (v, i) = unit_cylinder(segments);
             lib.push(&v, &i);
         }
-        for segments in SEGMENTS {
-            let (v, i) = unit_sphere(segments, segments / 2);
+        for (segments, rings) in SPHERE_SEGMENTS {
+            let (v, i) = unit_sphere(segments, rings);
             lib.push(&v, &i);
         }
-        debug_assert_eq!(lib.ranges.len(), sphere(LODS - 1) + 1);
+        debug_assert_eq!(lib.ranges.len(), SPHERE[LODS - 1] + 1);
         lib.static_len = (lib.vertices.len(), lib.indices.len(), lib.ranges.len());
         lib
     }
@@ -274,9 +271,9 @@ mod tests {
     #[test]
     fn unit_meshes_are_closed_and_outward() {
         assert_outward(&unit_cube());
-        for s in SEGMENTS {
-            assert_outward(&unit_cylinder(s));
-            assert_outward(&unit_sphere(s, s / 2));
+        for (c, (s, r)) in CYLINDER_SEGMENTS.into_iter().zip(SPHERE_SEGMENTS) {
+            assert_outward(&unit_cylinder(c));
+            assert_outward(&unit_sphere(s, r));
         }
         assert_eq!(unit_cube().1.len(), 36);
         assert_eq!(unit_cylinder(24).1.len(), 24 * 4 * 3);
@@ -296,7 +293,7 @@ mod tests {
         let b = lib.hull(&pts);
         assert!(a.is_some());
         assert_eq!(a, b);
-        assert_eq!(lib.ranges.len(), sphere(LODS - 1) + 2);
+        assert_eq!(lib.ranges.len(), SPHERE[LODS - 1] + 2);
         assert_eq!(lib.hull(&pts[..3]), None);
     }
 }

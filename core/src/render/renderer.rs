@@ -7,7 +7,7 @@ use super::batch::{Batch, Instance};
 use super::mesh::{MeshLibrary, Vertex};
 use super::oneshot;
 use super::scene::View;
-use super::targets::{COLOR_FORMAT, DEPTH_FORMAT, GrowBuffer, Layout, TargetCache};
+use super::targets::{COLOR_FORMAT, DEPTH_FORMAT, GrowBuffer, Layers, Layout};
 use crate::data::Image;
 use crate::error::{Error, Result};
 
@@ -17,10 +17,8 @@ pub const BACKGROUND: [f64; 3] = [0.70, 0.75, 0.82];
 pub const MIN_RES: u32 = 16;
 /// Largest supported image side.
 pub const MAX_RES: u32 = 512;
-/// Most views per submission.
-const MAX_VIEWS: u32 = 256;
-/// Largest atlas side (WebGL2 and WebGPU guarantee 2048).
-const MAX_ATLAS: u32 = 2048;
+/// Most views (texture layers) per submission (WebGL2 and WebGPU guarantee 256 layers).
+const MAX_LAYERS: u32 = 256;
 /// Most read-back bytes per submission (larger batches are split).
 const MAX_READBACK: u64 = 128 << 20;
 
@@ -38,7 +36,6 @@ pub struct Renderer {
     info: String,
     res: u32,
     max_layers: u32,
-    max_atlas: u32,
     pipeline: wgpu::RenderPipeline,
     meshes: MeshLibrary,
     batch: Batch,
@@ -50,7 +47,7 @@ pub struct Renderer {
     readback: GrowBuffer,
     /// The read-back buffer may be mapped or mapping (a cancelled or failed `render`).
     readback_busy: bool,
-    targets: TargetCache,
+    layers: Layers,
     errors: ErrorSlot,
     /// Keeps the WebGL context of the fallback adapter alive.
     #[cfg(target_arch = "wasm32")]
@@ -82,8 +79,7 @@ impl Renderer {
             let max = limits.max_texture_dimension_2d;
             return Err(Error::Render(format!("{info}: textures limited to {max} px")));
         }
-        let max_layers = limits.max_texture_array_layers.max(1);
-        let max_atlas = limits.max_texture_dimension_2d.min(MAX_ATLAS);
+        let max_layers = limits.max_texture_array_layers.clamp(1, MAX_LAYERS);
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("regen renderer"),
@@ -109,7 +105,6 @@ impl Renderer {
             info,
             res,
             max_layers,
-            max_atlas,
             meshes: MeshLibrary::new(),
             batch: Batch::default(),
             uploaded: (0, 0),
@@ -118,7 +113,7 @@ impl Renderer {
             instances: GrowBuffer::new("regen instances", U::VERTEX | U::COPY_DST),
             readback: GrowBuffer::new("regen read-back", U::MAP_READ | U::COPY_DST),
             readback_busy: false,
-            targets: TargetCache::default(),
+            layers: Layers::default(),
             errors,
             device,
             queue,
@@ -139,19 +134,9 @@ impl Renderer {
 
     /// Most views drawn in one submission (longer slices are split into several).
     pub fn max_batch(&self) -> usize {
-        let mut n = MAX_VIEWS;
-        while n > 1 && !self.fits(&self.layout(n)) {
-            n -= n / 16 + 1;
-        }
-        n as usize
-    }
-
-    fn layout(&self, count: u32) -> Layout {
-        Layout::new(self.res, count, self.max_atlas)
-    }
-
-    fn fits(&self, layout: &Layout) -> bool {
-        layout.layers <= self.max_layers && layout.readback_size() <= MAX_READBACK
+        let layout = Layout { res: self.res, count: 1 };
+        let by_bytes = (MAX_READBACK / layout.readback_size()) as u32;
+        self.max_layers.min(by_bytes).max(1) as usize
     }
 
     /// Render every view, returning one upright (top row first) `res x res` image per view.
@@ -178,15 +163,13 @@ impl Renderer {
     }
 
     async fn render_batch(&mut self, views: &[View<'_>]) -> Result<Vec<Image>> {
-        let layout = self.layout(views.len() as u32);
+        let layout = Layout { res: self.res, count: views.len() as u32 };
         if self.meshes.trim() {
             self.uploaded = self.meshes.static_len();
         }
-        let t0 = std::time::Instant::now();
         self.batch.build(&mut self.meshes, views, self.res);
-        let t1 = std::time::Instant::now();
         self.upload();
-        self.targets.prepare(&self.device, &layout);
+        self.layers.reserve(&self.device, self.res, layout.count);
         if std::mem::take(&mut self.readback_busy) {
             if let Some(b) = self.readback.get() {
                 b.unmap();
@@ -195,16 +178,15 @@ impl Renderer {
         self.readback.reserve(&self.device, layout.readback_size());
         let missing = || Error::Render("internal: GPU resource not allocated".into());
         let readback = self.readback.get().ok_or_else(missing)?;
-        let targets = self.targets.current().ok_or_else(missing)?;
+        let color = self.layers.color.as_ref().ok_or_else(missing)?;
 
         let mut encoder = self.device.create_command_encoder(&Default::default());
-        for layer in 0..layout.layers {
-            self.encode_layer(&mut encoder, targets, &layout, layer)?;
+        for i in 0..views.len() {
+            self.encode_view(&mut encoder, i)?;
         }
-        let (width, height) = layout.size();
         encoder.copy_texture_to_buffer(
             wgpu::TexelCopyTextureInfo {
-                texture: &targets.color,
+                texture: color,
                 mip_level: 0,
                 origin: wgpu::Origin3d::ZERO,
                 aspect: wgpu::TextureAspect::All,
@@ -214,14 +196,12 @@ impl Renderer {
                 layout: wgpu::TexelCopyBufferLayout {
                     offset: 0,
                     bytes_per_row: Some(layout.bytes_per_row()),
-                    rows_per_image: Some(height),
+                    rows_per_image: Some(self.res),
                 },
             },
-            wgpu::Extent3d { width, height, depth_or_array_layers: layout.layers },
+            wgpu::Extent3d { width: self.res, height: self.res, depth_or_array_layers: layout.count },
         );
-        let t2 = std::time::Instant::now();
         let submission = self.queue.submit([encoder.finish()]);
-        let t3 = std::time::Instant::now();
 
         let size = layout.readback_size();
         let (tx, rx) = oneshot::channel();
@@ -234,14 +214,11 @@ impl Renderer {
             .map_err(|e| Error::Render(format!("waiting for the GPU: {e}")))?;
         let mapped = rx.await.ok_or_else(|| Error::Render("read-back callback dropped".into()))?;
         mapped.map_err(|e| Error::Render(format!("mapping the read-back buffer: {e}")))?;
-        let t4 = std::time::Instant::now();
         let images = readback
             .get_mapped_range(..size)
             .map(|bytes| layout.extract(&bytes))
             .map_err(|e| Error::Render(format!("reading the read-back buffer: {e}")));
         readback.unmap();
-        let t5 = std::time::Instant::now();
-        prof([t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4]);
         self.readback_busy = false;
         self.check_errors()?;
         images
@@ -273,19 +250,14 @@ impl Renderer {
         }
     }
 
-    /// One render pass drawing the views of atlas `layer`, each in its tile's viewport.
-    fn encode_layer(
-        &self,
-        encoder: &mut wgpu::CommandEncoder,
-        targets: &super::targets::Targets,
-        layout: &Layout,
-        layer: u32,
-    ) -> Result<()> {
+    /// One render pass drawing view `i` into colour layer `i`.
+    fn encode_view(&self, encoder: &mut wgpu::CommandEncoder, i: usize) -> Result<()> {
         let missing = || Error::Render("internal: render target not allocated".into());
-        let color = targets.views.get(layer as usize).ok_or_else(missing)?;
+        let color = self.layers.views.get(i).ok_or_else(missing)?;
+        let depth = self.layers.depth.as_ref().ok_or_else(missing)?;
         let [r, g, b] = BACKGROUND;
         let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
-            label: Some("regen atlas"),
+            label: Some("regen view"),
             color_attachments: &[Some(wgpu::RenderPassColorAttachment {
                 view: color,
                 depth_slice: None,
@@ -296,7 +268,7 @@ impl Renderer {
                 },
             })],
             depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                view: &targets.depth,
+                view: depth,
                 depth_ops: Some(wgpu::Operations {
                     load: wgpu::LoadOp::Clear(1.0),
                     store: wgpu::StoreOp::Discard,
@@ -307,6 +279,10 @@ impl Renderer {
             occlusion_query_set: None,
             multiview_mask: None,
         });
+        let draws = &self.batch.draws[self.batch.view_draws[i].clone()];
+        if draws.is_empty() {
+            return Ok(());
+        }
         let (Some(vb), Some(ib), Some(inst)) =
             (self.vertices.get(), self.indices.get(), self.instances.get())
         else {
@@ -316,29 +292,10 @@ impl Renderer {
         pass.set_vertex_buffer(0, vb.slice(..));
         pass.set_vertex_buffer(1, inst.slice(..));
         pass.set_index_buffer(ib.slice(..), wgpu::IndexFormat::Uint32);
-        let per_layer = layout.cols * layout.rows;
-        let first = layer * per_layer;
-        for i in first..(first + per_layer).min(layout.count) {
-            let draws = &self.batch.draws[self.batch.view_draws[i as usize].clone()];
-            if draws.is_empty() {
-                continue;
-            }
-            let (_, x, y) = layout.tile(i);
-            let res = layout.res;
-            pass.set_viewport(x as f32, y as f32, res as f32, res as f32, 0.0, 1.0);
-            pass.set_scissor_rect(x, y, res, res);
-            let split = std::env::var_os("REGEN_SPLIT").is_some();
-            for d in draws {
-                let m = self.meshes.ranges[d.mesh];
-                let indices = m.first_index..m.first_index + m.index_count;
-                if split {
-                    for k in d.instances.clone() {
-                        pass.draw_indexed(indices.clone(), m.base_vertex, k..k + 1);
-                    }
-                } else {
-                    pass.draw_indexed(indices, m.base_vertex, d.instances.clone());
-                }
-            }
+        for d in draws {
+            let m = self.meshes.ranges[d.mesh];
+            let indices = m.first_index..m.first_index + m.index_count;
+            pass.draw_indexed(indices, m.base_vertex, d.instances.clone());
         }
         Ok(())
     }
@@ -406,21 +363,4 @@ fn pipeline(device: &wgpu::Device) -> wgpu::RenderPipeline {
         multiview_mask: None,
         cache: None,
     })
-}
-
-static PROF: Mutex<([f64; 5], u32)> = Mutex::new(([0.0; 5], 0));
-fn prof(d: [std::time::Duration; 5]) {
-    if std::env::var_os("REGEN_PROF").is_none() {
-        return;
-    }
-    let mut p = PROF.lock().unwrap();
-    for k in 0..5 {
-        p.0[k] += d[k].as_secs_f64();
-    }
-    p.1 += 1;
-    if p.1 == 50 {
-        let ms = p.0.map(|x| x * 1e3 / 50.0);
-        eprintln!("PROF ms/call build {:.2} upload+encode {:.2} submit {:.2} wait {:.2} extract {:.2}", ms[0], ms[1], ms[2], ms[3], ms[4]);
-        *p = ([0.0; 5], 0);
-    }
 }

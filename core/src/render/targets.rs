@@ -42,67 +42,41 @@ impl GrowBuffer {
     }
 }
 
-/// Where each view of a batch goes: the views are tiled row-major into `cols x rows` atlases of
-/// `res x res` tiles, one atlas per layer of the colour array; the read-back holds the layers one
-/// after the other, each `rows * res` rows of `bytes_per_row`.
+/// Where each view of a batch goes: view `i` is layer `i` of the colour array, and its rows follow
+/// view `i - 1`'s in the read-back buffer.
+///
+/// Every view is drawn at the origin of its own `res x res` layer, so a view's pixels do not depend
+/// on the rest of the batch (a tiled atlas would shift vertices by the tile offset and round them
+/// differently at the edges).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) struct Layout {
-    /// Tile (image) side, pixels.
+    /// Image side, pixels.
     pub res: u32,
     /// Number of views.
     pub count: u32,
-    /// Tiles per atlas row.
-    pub cols: u32,
-    /// Tile rows per atlas.
-    pub rows: u32,
-    /// Atlases (layers) used.
-    pub layers: u32,
 }
 
 impl Layout {
-    /// A near-square layout of `count` views, atlases at most `max_side` pixels wide and high.
-    pub fn new(res: u32, count: u32, max_side: u32) -> Layout {
-        let count = count.max(1);
-        let max_tiles = (max_side / res).max(1);
-        let cols = (count as f64).sqrt().ceil().clamp(1.0, max_tiles as f64) as u32;
-        let rows = count.div_ceil(cols).min(max_tiles);
-        Layout { res, count, cols, rows, layers: count.div_ceil(cols * rows) }
-    }
-
-    /// Atlas width and height, pixels.
-    pub fn size(&self) -> (u32, u32) {
-        (self.cols * self.res, self.rows * self.res)
-    }
-
-    /// The layer and the top-left pixel of view `i`'s tile.
-    pub fn tile(&self, i: u32) -> (u32, u32, u32) {
-        let per_layer = self.cols * self.rows;
-        let k = i % per_layer;
-        (i / per_layer, (k % self.cols) * self.res, (k / self.cols) * self.res)
-    }
-
     /// Read-back row pitch, aligned to `COPY_BYTES_PER_ROW_ALIGNMENT` (256).
     pub fn bytes_per_row(&self) -> u32 {
-        (self.size().0 * 4).next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
+        (self.res * 4).next_multiple_of(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
     }
 
     /// Bytes of the read-back buffer that are written.
     pub fn readback_size(&self) -> u64 {
-        self.bytes_per_row() as u64 * self.size().1 as u64 * self.layers as u64
+        self.bytes_per_row() as u64 * self.res as u64 * self.count as u64
     }
 
     /// Cut the mapped read-back bytes into one upright RGB image per view.
     pub fn extract(&self, bytes: &[u8]) -> Vec<Image> {
         let res = self.res as usize;
         let bpr = self.bytes_per_row() as usize;
-        let layer_bytes = bpr * self.size().1 as usize;
-        (0..self.count)
-            .map(|i| {
-                let (layer, x, y) = self.tile(i);
-                let at = layer as usize * layer_bytes + y as usize * bpr + x as usize * 4;
+        bytes
+            .chunks_exact(bpr * res)
+            .take(self.count as usize)
+            .map(|layer| {
                 let mut data = vec![0u8; res * res * 3];
-                for (r, dst) in data.chunks_exact_mut(res * 3).enumerate() {
-                    let src = &bytes[at + r * bpr..at + r * bpr + res * 4];
+                for (dst, src) in data.chunks_exact_mut(res * 3).zip(layer.chunks_exact(bpr)) {
                     for (d, s) in dst.chunks_exact_mut(3).zip(src.chunks_exact(4)) {
                         (d[0], d[1], d[2]) = (s[0], s[1], s[2]);
                     }
@@ -113,62 +87,36 @@ impl Layout {
     }
 }
 
-/// The colour atlases (layers of one array texture) and one shared depth buffer.
-pub(crate) struct Targets {
-    /// Atlas width and height, pixels.
-    pub size: (u32, u32),
+/// The colour layers (one per view) and one shared depth buffer, all `res x res`.
+#[derive(Default)]
+pub(crate) struct Layers {
     /// The colour array texture.
-    pub color: wgpu::Texture,
+    pub color: Option<wgpu::Texture>,
     /// One render view per layer.
     pub views: Vec<wgpu::TextureView>,
     /// The depth view (cleared at the start of every layer's pass).
-    pub depth: wgpu::TextureView,
+    pub depth: Option<wgpu::TextureView>,
 }
 
-/// Most atlas sizes kept between calls.
-const KEEP_TARGETS: usize = 4;
-
-/// Render targets of the atlas sizes used recently (a single view does not clear a large atlas).
-#[derive(Default)]
-pub(crate) struct TargetCache {
-    kept: Vec<Targets>,
-}
-
-impl TargetCache {
-    /// Make the targets for `layout` current (created on first use, the least recently used dropped).
-    pub fn prepare(&mut self, device: &wgpu::Device, layout: &Layout) {
-        let size = layout.size();
-        let found = self.kept.iter().position(|t| t.size == size && t.views.len() >= layout.layers as usize);
-        let targets = match found {
-            Some(k) => self.kept.remove(k),
-            None => {
-                self.kept.retain(|t| t.size != size);
-                Targets::new(device, size, layout.layers)
-            }
-        };
-        if self.kept.len() >= KEEP_TARGETS {
-            self.kept.remove(0);
+impl Layers {
+    /// Make sure there are at least `count` layers of `res x res` pixels.
+    pub fn reserve(&mut self, device: &wgpu::Device, res: u32, count: u32) {
+        if self.depth.is_none() {
+            let usage = wgpu::TextureUsages::RENDER_ATTACHMENT;
+            let depth = texture(device, res, 1, DEPTH_FORMAT, "regen depth", usage);
+            self.depth = Some(depth.create_view(&Default::default()));
         }
-        self.kept.push(targets);
-    }
-
-    /// The targets made current by [`TargetCache::prepare`].
-    pub fn current(&self) -> Option<&Targets> {
-        self.kept.last()
-    }
-}
-
-impl Targets {
-    fn new(device: &wgpu::Device, (w, h): (u32, u32), layers: u32) -> Targets {
-        let depth = texture(device, (w, h), 1, DEPTH_FORMAT, "regen depth", wgpu::TextureUsages::RENDER_ATTACHMENT);
+        if self.views.len() >= count as usize {
+            return;
+        }
         // Powers of two >= 2: always a 2-D array (never a cube map on GL, which takes multiples of 6).
-        let layers = layers.max(2).next_power_of_two();
+        let layers = count.max(2).next_power_of_two();
         let usage = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
-        let color = texture(device, (w, h), layers, COLOR_FORMAT, "regen colour atlases", usage);
-        let views = (0..layers)
+        let color = texture(device, res, layers, COLOR_FORMAT, "regen colour layers", usage);
+        self.views = (0..layers)
             .map(|layer| {
                 color.create_view(&wgpu::TextureViewDescriptor {
-                    label: Some("regen colour atlas"),
+                    label: Some("regen colour layer"),
                     dimension: Some(wgpu::TextureViewDimension::D2),
                     base_array_layer: layer,
                     array_layer_count: Some(1),
@@ -176,13 +124,13 @@ impl Targets {
                 })
             })
             .collect();
-        Targets { size: (w, h), color, views, depth: depth.create_view(&Default::default()) }
+        self.color = Some(color);
     }
 }
 
 fn texture(
     device: &wgpu::Device,
-    (width, height): (u32, u32),
+    res: u32,
     layers: u32,
     format: wgpu::TextureFormat,
     label: &str,
@@ -190,7 +138,7 @@ fn texture(
 ) -> wgpu::Texture {
     device.create_texture(&wgpu::TextureDescriptor {
         label: Some(label),
-        size: wgpu::Extent3d { width, height, depth_or_array_layers: layers },
+        size: wgpu::Extent3d { width: res, height: res, depth_or_array_layers: layers },
         mip_level_count: 1,
         sample_count: 1,
         dimension: wgpu::TextureDimension::D2,
@@ -205,27 +153,13 @@ mod tests {
     use super::*;
 
     #[test]
-    fn layouts_are_near_square_and_split_into_layers() {
-        let l = Layout::new(64, 64, 2048);
-        assert_eq!((l.cols, l.rows, l.layers, l.size()), (8, 8, 1, (512, 512)));
-        assert_eq!(l.tile(9), (0, 64, 64));
-        let l = Layout::new(512, 20, 2048);
-        assert_eq!((l.cols, l.rows, l.layers), (4, 4, 2));
-        assert_eq!(l.tile(17), (1, 512, 0));
-        let l = Layout::new(16, 1, 2048);
-        assert_eq!((l.cols, l.rows, l.layers, l.size()), (1, 1, 1, (16, 16)));
-        assert_eq!(Layout::new(32, 3, 2048).size(), (64, 64));
-    }
-
-    #[test]
     fn extract_drops_padding_and_alpha() {
-        let l = Layout::new(16, 2, 2048);
-        assert_eq!((l.cols, l.rows, l.layers), (2, 1, 1));
+        let l = Layout { res: 16, count: 2 };
         assert_eq!(l.bytes_per_row(), 256);
-        assert_eq!(l.readback_size(), 16 * 256);
+        assert_eq!(l.readback_size(), 2 * 16 * 256);
         let mut bytes = vec![0u8; l.readback_size() as usize];
-        // View 1 (right tile), row 2, pixel 3.
-        let at = 2 * 256 + (16 + 3) * 4;
+        // Layer 1, row 2, pixel 3.
+        let at = 16 * 256 + 2 * 256 + 3 * 4;
         bytes[at..at + 4].copy_from_slice(&[10, 20, 30, 255]);
         let images = l.extract(&bytes);
         assert_eq!(images.len(), 2);

@@ -218,83 +218,16 @@ fn bench_real_scenes() {
         }
     }
     println!("scene 0: {} prims {kinds:?}", scenes[0].0.len());
-    let reps: usize = std::env::var("BENCH_REPS").ok().and_then(|s| s.parse().ok()).unwrap_or(6);
+    let secs: f64 = std::env::var("BENCH_SECS").ok().and_then(|s| s.parse().ok()).unwrap_or(3.0);
     for res in [64, 128] {
         let mut r = renderer(res);
         r.render_blocking(&views).expect("warm-up");
-        let (mut best_wall, mut best_cpu) = (f64::MAX, f64::MAX);
-        for _ in 0..reps {
-            let start = std::time::Instant::now();
-            let cpu0 = cpu_secs();
-            for _ in 0..25 {
-                r.render_blocking(&views).expect("render");
-            }
-            best_wall = best_wall.min(start.elapsed().as_secs_f64());
-            best_cpu = best_cpu.min(cpu_secs() - cpu0);
+        let start = std::time::Instant::now();
+        let mut frames = 0;
+        while start.elapsed().as_secs_f64() < secs {
+            frames += r.render_blocking(&views).expect("render").len();
         }
-        let frames = 25.0 * views.len() as f64;
-        println!(
-            "real: res {res}: best {:.0} frames/s, {:.0} frames per CPU-second",
-            frames / best_wall,
-            frames / best_cpu
-        );
+        let fps = frames as f64 / start.elapsed().as_secs_f64();
+        println!("real: res {res}, {} views: {fps:.0} frames/s", views.len());
     }
-}
-
-/// User + system CPU seconds of this process (all threads).
-fn cpu_secs() -> f64 {
-    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let fields: Vec<&str> = stat.rsplit_once(')').map_or("", |(_, r)| r).split_whitespace().collect();
-    let ticks = |k: usize| fields.get(k).and_then(|f| f.parse::<f64>().ok()).unwrap_or(0.0);
-    (ticks(11) + ticks(12)) / 100.0
-}
-
-#[test]
-#[ignore = "stats"]
-fn stats_real_scenes() {
-    use super::batch::Batch;
-    use super::mesh::MeshLibrary;
-    let scenes = real_views_scenes(32);
-    let views: Vec<View> = scenes
-        .iter()
-        .flat_map(|(p, a, w)| [View { primitives: p, camera: *a }, View { primitives: p, camera: *w }])
-        .collect();
-    let mut meshes = MeshLibrary::new();
-    let mut batch = Batch::default();
-    batch.build(&mut meshes, &views, 64);
-    let mut per_mesh = std::collections::BTreeMap::new();
-    let (mut verts, mut tris, mut outside) = (0u64, 0u64, 0u64);
-    for d in &batch.draws {
-        let m = meshes.ranges[d.mesh];
-        let n = d.instances.len() as u64;
-        *per_mesh.entry(d.mesh).or_insert(0u64) += n;
-        tris += n * m.index_count as u64 / 3;
-        verts += n * m.index_count as u64;
-        for k in d.instances.clone() {
-            let inst = &batch.instances[k as usize];
-            let mvp = glam::Mat4::from_cols_array(inst[..16].try_into().unwrap());
-            let mut codes = [true; 6];
-            for c in 0..8 {
-                let p = glam::Vec3::new(
-                    if c & 1 == 0 { -1.0 } else { 1.0 },
-                    if c & 2 == 0 { -1.0 } else { 1.0 },
-                    if c & 4 == 0 { -1.0 } else { 1.0 },
-                );
-                let q = mvp * p.extend(1.0);
-                let o = [q.x < -q.w, q.x > q.w, q.y < -q.w, q.y > q.w, q.z < 0.0, q.z > q.w];
-                for j in 0..6 {
-                    codes[j] &= o[j];
-                }
-            }
-            if codes.iter().any(|&b| b) {
-                outside += 1;
-            }
-        }
-    }
-    println!(
-        "views {} instances {} draws {} tris {tris} index-verts {verts} outside {outside} per mesh {per_mesh:?}",
-        views.len(),
-        batch.instances.len(),
-        batch.draws.len()
-    );
 }
