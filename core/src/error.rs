@@ -38,12 +38,21 @@ pub enum Error {
     /// A file is structurally valid MCAP but not a ReGen episode.
     #[error("not a ReGen episode: {0}")]
     Episode(String),
+    /// A model error: tensor shapes, candle failures, bad checkpoints.
+    #[error("model error: {0}")]
+    Model(String),
     /// JSON (de)serialisation failed.
     #[error("json error: {0}")]
     Json(#[from] serde_json::Error),
     /// An I/O error from a reader or writer supplied by the caller.
     #[error("io error: {0}")]
     Io(#[from] std::io::Error),
+}
+
+impl From<candle_core::Error> for Error {
+    fn from(e: candle_core::Error) -> Self {
+        Error::Model(e.to_string())
+    }
 }
 
 /// `Result` with [`Error`].

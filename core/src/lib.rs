@@ -21,6 +21,7 @@ pub mod error;
 pub mod render;
 pub mod sim;
 pub mod suites;
+pub mod wam;
 
 pub use error::{Error, Result};
 /// The maths crate of every public type (re-exported so callers use the same version).

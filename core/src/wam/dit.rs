@@ -1,0 +1,280 @@
+//! The flow-matching (rectified-flow) transformer of the default WAM.
+//!
+//! One sequence per sample: `[condition tokens ; noisy target tokens]`.
+//!
+//! * condition: current latents of both cameras (patchified, `n` tokens each), current proprio (1),
+//!   the instruction (1, a learned projection of the frozen text features);
+//! * target: the action chunk (`H` tokens, one per action), future latents of both cameras (`2n`),
+//!   future proprio (1), value (1).
+//!
+//! Targets travel as one flat `[B, F]` tensor ([`TargetLayout`] gives the offsets), so the flow
+//! arithmetic (interpolation, Euler steps, the weighted loss) is a handful of large ops. The flow time
+//! `t` (sinusoidal embedding) and the instruction modulate every pre-norm block adaLN-style (shift,
+//! scale, gate for attention and MLP); all blocks' modulations come from one matmul. Blocks use joint
+//! self-attention over the whole sequence and SiLU MLPs. The output is the velocity of every target
+//! entry, `[B, F]`.
+
+use candle_core::{Module, Tensor};
+use candle_nn::{Init, Linear, VarBuilder};
+use rand::Rng;
+
+use super::config::WamConfig;
+use super::ops;
+use super::{ACTION_DIM, PROPRIO_DIM};
+use crate::error::{Error, Result};
+
+/// Offsets of the parts of the flat target vector `[actions | latents (agentview, wrist) | proprio |
+/// value]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TargetLayout {
+    /// Action-chunk length.
+    pub chunk: usize,
+    /// Latent tokens per camera.
+    pub tokens: usize,
+    /// Features per latent token.
+    pub token_dim: usize,
+}
+
+impl TargetLayout {
+    /// Number of action entries (`chunk * 7`).
+    pub fn action_len(&self) -> usize {
+        self.chunk * ACTION_DIM
+    }
+    /// Number of latent entries (both cameras).
+    pub fn latent_len(&self) -> usize {
+        2 * self.tokens * self.token_dim
+    }
+    /// Offset of the future proprio.
+    pub fn proprio_offset(&self) -> usize {
+        self.action_len() + self.latent_len()
+    }
+    /// Offset of the value entry.
+    pub fn value_offset(&self) -> usize {
+        self.proprio_offset() + PROPRIO_DIM
+    }
+    /// Length `F` of the flat target vector.
+    pub fn len(&self) -> usize {
+        self.value_offset() + 1
+    }
+    /// Always false (a layout holds at least the proprio and the value).
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+}
+
+/// What the transformer is conditioned on (all on the model's device, f32).
+#[derive(Clone, Debug)]
+pub struct Condition {
+    /// Current latent tokens of both cameras, agentview first: `[B, 2n, token_dim]`.
+    pub latents: Tensor,
+    /// Current normalised proprio `[B, 9]`.
+    pub proprio: Tensor,
+    /// Frozen text features `[B, text_dim]`.
+    pub text: Tensor,
+}
+
+/// Patchifies latents `[B, C, L, L]` into tokens `[B, (L/p)^2, C p p]`.
+pub fn patchify(x: &Tensor, p: usize) -> Result<Tensor> {
+    let (b, c, h, w) = x.dims4()?;
+    if p == 0 || !h.is_multiple_of(p) || !w.is_multiple_of(p) {
+        return Err(Error::Model(format!("latent side {h}x{w} is not divisible by the patch {p}")));
+    }
+    let x = x.reshape((b, c, h / p, p, w / p, p))?.permute((0, 2, 4, 1, 3, 5))?;
+    Ok(x.reshape((b, (h / p) * (w / p), c * p * p))?)
+}
+
+/// Inverse of [`patchify`]: tokens `[B, (L/p)^2, C p p]` back to `[B, C, L, L]`.
+pub fn unpatchify(x: &Tensor, p: usize, channels: usize, side: usize) -> Result<Tensor> {
+    let (b, _, _) = x.dims3()?;
+    if p == 0 || !side.is_multiple_of(p) {
+        return Err(Error::Model(format!("latent side {side} is not divisible by the patch {p}")));
+    }
+    let g = side / p;
+    let x = x.reshape((b, g, g, channels, p, p))?.permute((0, 3, 1, 4, 2, 5))?;
+    Ok(x.reshape((b, channels, side, side))?)
+}
+
+/// A linear layer with normal(0, `std`) weights and zero bias.
+fn linear(vb: &VarBuilder, din: usize, dout: usize, std: f64, name: &str) -> Result<Linear> {
+    let vb = vb.pp(name);
+    let w = vb.get_with_hints((dout, din), "weight", Init::Randn { mean: 0.0, stdev: std })?;
+    let b = vb.get_with_hints(dout, "bias", Init::Const(0.0))?;
+    Ok(Linear::new(w, Some(b)))
+}
+
+fn xavier(din: usize) -> f64 {
+    1.0 / (din as f64).sqrt()
+}
+
+/// One pre-norm transformer block (adaLN modulation supplied by the caller).
+#[derive(Clone, Debug)]
+struct Block {
+    qkv: Linear,
+    proj: Linear,
+    fc1: Linear,
+    fc2: Linear,
+    heads: usize,
+}
+
+impl Block {
+    fn new(vb: &VarBuilder, d: usize, heads: usize, mlp: usize) -> Result<Block> {
+        Ok(Block {
+            qkv: linear(vb, d, 3 * d, xavier(d), "qkv")?,
+            proj: linear(vb, d, d, xavier(d) * 0.5, "proj")?,
+            fc1: linear(vb, d, mlp, xavier(d), "fc1")?,
+            fc2: linear(vb, mlp, d, xavier(mlp) * 0.5, "fc2")?,
+            heads,
+        })
+    }
+
+    /// `m` = `[B, 6, d]`: shift, scale, gate of attention then of the MLP.
+    fn forward(&self, x: &Tensor, m: &Tensor) -> Result<Tensor> {
+        let (b, s, d) = x.dims3()?;
+        let (h, dh) = (self.heads, d / self.heads);
+        let part = |i: usize| m.narrow(1, i, 1);
+        let y = modulate(&ops::layer_norm(x, 1e-6)?, &part(0)?, &part(1)?)?;
+        let qkv = self.qkv.forward(&y)?.reshape((b, s, 3, h, dh))?.permute((2, 0, 3, 1, 4))?;
+        let q = (qkv.get(0)?.contiguous()? * (1.0 / (dh as f64).sqrt()))?;
+        let k = qkv.get(1)?.contiguous()?;
+        let v = qkv.get(2)?.contiguous()?;
+        let att = ops::softmax_last_dim(&q.matmul(&k.t()?)?)?;
+        let y = att.matmul(&v)?.transpose(1, 2)?.reshape((b, s, d))?;
+        let x = (x + self.proj.forward(&y)?.broadcast_mul(&part(2)?)?)?;
+        let y = modulate(&ops::layer_norm(&x, 1e-6)?, &part(3)?, &part(4)?)?;
+        let y = self.fc2.forward(&ops::silu(&self.fc1.forward(&y)?)?)?;
+        Ok((&x + y.broadcast_mul(&part(5)?)?)?)
+    }
+}
+
+/// `x * (1 + scale) + shift`, with `shift`/`scale` `[B, 1, d]`.
+fn modulate(x: &Tensor, shift: &Tensor, scale: &Tensor) -> Result<Tensor> {
+    Ok(x.broadcast_mul(&(scale + 1.0)?)?.broadcast_add(shift)?)
+}
+
+/// The flow-matching transformer (see the module docs).
+#[derive(Clone, Debug)]
+pub struct Dit {
+    layout: TargetLayout,
+    d: usize,
+    freqs: Tensor,
+    time1: Linear,
+    time2: Linear,
+    text: Linear,
+    cond_latent: Linear,
+    cond_proprio: Linear,
+    in_action: Linear,
+    in_latent: Linear,
+    in_proprio: Linear,
+    in_value: Linear,
+    pos: Tensor,
+    modulation: Linear,
+    blocks: Vec<Block>,
+    out_action: Linear,
+    out_latent: Linear,
+    out_proprio: Linear,
+    out_value: Linear,
+}
+
+impl Dit {
+    /// Builds (or loads, depending on `vb`) the transformer of `cfg`.
+    pub fn new(cfg: &WamConfig, vb: VarBuilder) -> Result<Dit> {
+        cfg.validate()?;
+        let d = cfg.d_model;
+        let layout = cfg.layout();
+        let (pd, n) = (layout.token_dim, layout.tokens);
+        let seq = 2 * n + 2 + cfg.chunk + 2 * n + 2;
+        let half = cfg.time_freq_dim / 2;
+        let freqs: Vec<f32> = (0..half).map(|i| (-(10_000f32.ln()) * i as f32 / half as f32).exp()).collect();
+        let blocks = (0..cfg.layers)
+            .map(|i| Block::new(&vb.pp(format!("blocks.{i}")), d, cfg.heads, d * cfg.mlp_ratio))
+            .collect::<Result<Vec<_>>>()?;
+        let out_std = 0.02;
+        Ok(Dit {
+            layout,
+            d,
+            freqs: Tensor::from_vec(freqs, (1, half), vb.device())?,
+            time1: linear(&vb, 2 * half, d, xavier(2 * half), "time1")?,
+            time2: linear(&vb, d, d, xavier(d), "time2")?,
+            text: linear(&vb, cfg.text.dim, d, xavier(cfg.text.dim), "text")?,
+            cond_latent: linear(&vb, pd, d, xavier(pd), "cond_latent")?,
+            cond_proprio: linear(&vb, PROPRIO_DIM, d, xavier(PROPRIO_DIM), "cond_proprio")?,
+            in_action: linear(&vb, ACTION_DIM, d, xavier(ACTION_DIM), "in_action")?,
+            in_latent: linear(&vb, pd, d, xavier(pd), "in_latent")?,
+            in_proprio: linear(&vb, PROPRIO_DIM, d, xavier(PROPRIO_DIM), "in_proprio")?,
+            in_value: linear(&vb, 1, d, 1.0, "in_value")?,
+            pos: vb.get_with_hints((1, seq, d), "pos", Init::Randn { mean: 0.0, stdev: 0.02 })?,
+            modulation: linear(&vb, d, (6 * cfg.layers + 2) * d, 0.02, "modulation")?,
+            blocks,
+            out_action: linear(&vb, d, ACTION_DIM, out_std, "out_action")?,
+            out_latent: linear(&vb, d, pd, out_std, "out_latent")?,
+            out_proprio: linear(&vb, d, PROPRIO_DIM, out_std, "out_proprio")?,
+            out_value: linear(&vb, d, 1, out_std, "out_value")?,
+        })
+    }
+
+    /// Layout of the flat target vector.
+    pub fn layout(&self) -> TargetLayout {
+        self.layout
+    }
+
+    /// Velocity `[B, F]` of the noisy targets `x` `[B, F]` at flow times `t` `[B]` (0 = noise,
+    /// 1 = data).
+    pub fn forward(&self, cond: &Condition, x: &Tensor, t: &Tensor) -> Result<Tensor> {
+        let l = self.layout;
+        let (b, f) = x.dims2()?;
+        if f != l.len() {
+            return Err(Error::Model(format!("target has {f} entries, the model expects {}", l.len())));
+        }
+        // Conditioning vector: time + instruction.
+        let args = t.reshape((b, 1))?.broadcast_mul(&(&self.freqs * 1000.0)?)?;
+        let temb = Tensor::cat(&[args.sin()?, args.cos()?], 1)?;
+        let temb = self.time2.forward(&ops::silu(&self.time1.forward(&temb)?)?)?;
+        let text = self.text.forward(&cond.text)?;
+        let c = ops::silu(&(temb + &text)?)?;
+        let m = self.modulation.forward(&c)?.reshape((b, 6 * self.blocks.len() + 2, self.d))?;
+        // Tokens.
+        let actions = x.narrow(1, 0, l.action_len())?.reshape((b, l.chunk, ACTION_DIM))?;
+        let latents = x.narrow(1, l.action_len(), l.latent_len())?.reshape((b, 2 * l.tokens, l.token_dim))?;
+        let proprio = x.narrow(1, l.proprio_offset(), PROPRIO_DIM)?.unsqueeze(1)?;
+        let value = x.narrow(1, l.value_offset(), 1)?.unsqueeze(1)?;
+        let tokens = [
+            self.cond_latent.forward(&cond.latents)?,
+            self.cond_proprio.forward(&cond.proprio.unsqueeze(1)?)?,
+            text.unsqueeze(1)?,
+            self.in_action.forward(&actions)?,
+            self.in_latent.forward(&latents)?,
+            self.in_proprio.forward(&proprio)?,
+            self.in_value.forward(&value)?,
+        ];
+        let mut h = Tensor::cat(&tokens, 1)?.broadcast_add(&self.pos)?;
+        for (i, block) in self.blocks.iter().enumerate() {
+            h = block.forward(&h, &m.narrow(1, 6 * i, 6)?)?;
+        }
+        let last = 6 * self.blocks.len();
+        let h = modulate(&ops::layer_norm(&h, 1e-6)?, &m.narrow(1, last, 1)?, &m.narrow(1, last + 1, 1)?)?;
+        let start = 2 * l.tokens + 2;
+        let v_actions = self.out_action.forward(&h.narrow(1, start, l.chunk)?)?;
+        let v_latents = self.out_latent.forward(&h.narrow(1, start + l.chunk, 2 * l.tokens)?)?;
+        let tail = h.narrow(1, start + l.chunk + 2 * l.tokens, 2)?;
+        let v_proprio = self.out_proprio.forward(&tail.narrow(1, 0, 1)?)?;
+        let v_value = self.out_value.forward(&tail.narrow(1, 1, 1)?)?;
+        let parts = [v_actions, v_latents, v_proprio, v_value].map(|p| p.flatten_from(1));
+        let parts = parts.into_iter().collect::<candle_core::Result<Vec<_>>>()?;
+        Ok(Tensor::cat(&parts, 1)?)
+    }
+}
+
+/// `n` standard-normal samples scaled by `std` (Box-Muller on `rng`; reproducible across platforms).
+pub fn gaussian(rng: &mut impl Rng, n: usize, std: f32) -> Vec<f32> {
+    let mut out = Vec::with_capacity(n + 1);
+    while out.len() < n {
+        let u1: f32 = rng.random::<f32>().max(f32::MIN_POSITIVE);
+        let u2: f32 = rng.random::<f32>();
+        let r = (-2.0 * u1.ln()).sqrt() * std;
+        let a = std::f32::consts::TAU * u2;
+        out.push(r * a.cos());
+        out.push(r * a.sin());
+    }
+    out.truncate(n);
+    out
+}

@@ -1,0 +1,391 @@
+//! The default World Action Model: a frozen tokenizer and text encoder around the flow-matching
+//! transformer ([`super::dit`]), its rectified-flow loss and its sampler.
+//!
+//! Rectified flow: with data `x1` (the flat target vector), noise `x0 ~ N(0, I)` and `t ~ U(0, 1)`,
+//! `x_t = t x1 + (1 - t) x0`; the transformer regresses the velocity `x1 - x0` (weighted MSE,
+//! [`super::config::LossWeights`]). Sampling integrates `dx/dt = v(x, t)` from `t = 0` (noise scaled by
+//! the temperature) to `t = 1` with Euler steps. The value is trained as `2 v - 1` so that every target
+//! lives in [-1, 1].
+
+use std::collections::HashMap;
+
+use candle_core::{DType, Device, Tensor, Var};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::config::{TrainConfig, WamConfig};
+use super::dit::{Condition, Dit, gaussian, patchify, unpatchify};
+use super::ops::seeded_var_builder;
+use super::samples::{Batch, SampleSet};
+use super::text::TextEncoder;
+use super::tokenizer::{ImageTokenizer, images_to_tensor, tensor_to_images};
+use super::{ACTION_DIM, PROPRIO_DIM, PredictOptions, Prediction, WorldActionModel};
+use crate::data::{Episode, NormStats, Observation};
+use crate::error::{Error, Result};
+
+/// The default candle WAM (see the module docs). Not `Clone`: its variables are shared handles, so use
+/// [`CandleWam::deep_clone`] for an independent copy.
+pub struct CandleWam {
+    config: WamConfig,
+    device: Device,
+    varmap: VarMap,
+    dit: Dit,
+    tokenizer: ImageTokenizer,
+    tokenizer_tensors: HashMap<String, Tensor>,
+    text: TextEncoder,
+    stats: NormStats,
+}
+
+impl std::fmt::Debug for CandleWam {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CandleWam")
+            .field("config", &self.config)
+            .field("device", &self.device)
+            .finish_non_exhaustive()
+    }
+}
+
+fn lock_err() -> Error {
+    Error::Model("variable map lock poisoned".into())
+}
+
+impl CandleWam {
+    /// A fresh transformer (weights seeded by `config.seed`) around a trained tokenizer (`tokenizer`
+    /// holds its variables, e.g. from [`super::tokenizer::train_tokenizer`]; they are copied and
+    /// frozen), with the dataset's normalisation `stats`, on `device`.
+    pub fn new(
+        config: WamConfig,
+        tokenizer: &VarMap,
+        stats: NormStats,
+        device: &Device,
+    ) -> Result<CandleWam> {
+        let data = tokenizer.data().lock().map_err(|_| lock_err())?;
+        let tensors = data
+            .iter()
+            .map(|(k, v)| Ok((k.clone(), v.as_tensor().copy()?.detach())))
+            .collect::<Result<HashMap<_, _>>>()?;
+        drop(data);
+        CandleWam::from_parts(config, tensors, stats, None, device)
+    }
+
+    /// Builds the model from its parts; `dit` (when given) replaces the fresh transformer weights and
+    /// must hold every one of them with the right shape.
+    pub(crate) fn from_parts(
+        config: WamConfig,
+        tokenizer_tensors: HashMap<String, Tensor>,
+        stats: NormStats,
+        dit: Option<&HashMap<String, Tensor>>,
+        device: &Device,
+    ) -> Result<CandleWam> {
+        config.validate()?;
+        stats.validate()?;
+        let tokenizer_tensors = tokenizer_tensors
+            .into_iter()
+            .map(|(k, t)| Ok((k, t.to_device(device)?.to_dtype(DType::F32)?)))
+            .collect::<Result<HashMap<_, _>>>()?;
+        let vb = VarBuilder::from_tensors(tokenizer_tensors.clone(), DType::F32, device);
+        let tokenizer = ImageTokenizer::new(config.tokenizer.clone(), vb)
+            .map_err(|e| Error::Model(format!("tokenizer weights do not match the config: {e}")))?
+            .frozen();
+        let varmap = VarMap::new();
+        let model = Dit::new(&config, seeded_var_builder(&varmap, config.seed, DType::F32, device))?;
+        if let Some(weights) = dit {
+            let data = varmap.data().lock().map_err(|_| lock_err())?;
+            for (name, var) in data.iter() {
+                let t =
+                    weights.get(name).ok_or_else(|| Error::Model(format!("missing tensor `dit.{name}`")))?;
+                if t.dims() != var.dims() {
+                    return Err(Error::Model(format!(
+                        "tensor `dit.{name}` has shape {:?}, the config needs {:?}",
+                        t.dims(),
+                        var.dims()
+                    )));
+                }
+                var.set(&t.to_device(device)?.to_dtype(DType::F32)?)?;
+            }
+        }
+        let text = TextEncoder::new(config.text.clone())?;
+        Ok(CandleWam {
+            config,
+            device: device.clone(),
+            varmap,
+            dit: model,
+            tokenizer,
+            tokenizer_tensors,
+            text,
+            stats,
+        })
+    }
+
+    /// An independent copy (weights copied, not shared), e.g. to keep the previous stage's model while
+    /// training the next one.
+    pub fn deep_clone(&self) -> Result<CandleWam> {
+        let data = self.varmap.data().lock().map_err(|_| lock_err())?;
+        let dit = data
+            .iter()
+            .map(|(k, v)| Ok((k.clone(), v.as_tensor().copy()?.detach())))
+            .collect::<Result<HashMap<_, _>>>()?;
+        drop(data);
+        let tok = self.tokenizer_tensors.clone();
+        CandleWam::from_parts(self.config.clone(), tok, self.stats.clone(), Some(&dit), &self.device)
+    }
+
+    /// Hyper-parameters.
+    pub fn config(&self) -> &WamConfig {
+        &self.config
+    }
+
+    /// Normalisation statistics of actions and proprio.
+    pub fn stats(&self) -> &NormStats {
+        &self.stats
+    }
+
+    /// The device the model runs on.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// The frozen image tokenizer.
+    pub fn tokenizer(&self) -> &ImageTokenizer {
+        &self.tokenizer
+    }
+
+    /// The frozen tokenizer's weights by name.
+    pub fn tokenizer_tensors(&self) -> &HashMap<String, Tensor> {
+        &self.tokenizer_tensors
+    }
+
+    /// The frozen instruction encoder.
+    pub fn text_encoder(&self) -> &TextEncoder {
+        &self.text
+    }
+
+    /// The transformer's variables (everything that trains).
+    pub fn varmap(&self) -> &VarMap {
+        &self.varmap
+    }
+
+    /// The trainable variables (the transformer; the tokenizer is frozen), sorted by name.
+    pub fn trainable_vars(&self) -> Result<Vec<Var>> {
+        let data = self.varmap.data().lock().map_err(|_| lock_err())?;
+        let mut named: Vec<(&String, &Var)> = data.iter().collect();
+        named.sort_by(|a, b| a.0.cmp(b.0));
+        Ok(named.into_iter().map(|(_, v)| v.clone()).collect())
+    }
+
+    /// Number of trainable parameters.
+    pub fn num_params(&self) -> Result<usize> {
+        Ok(self.trainable_vars()?.iter().map(|v| v.elem_count()).sum())
+    }
+
+    /// Precomputes the training samples of `episodes` with this model's frozen encoders and stats.
+    pub fn sample_set(&self, episodes: &[&Episode]) -> Result<SampleSet> {
+        SampleSet::build(episodes, &self.stats, &self.tokenizer, &self.text, &self.device)
+    }
+
+    /// Latents `[B, 2, C, L, L]` to tokens `[B, 2n, C p p]`.
+    fn tokens(&self, latents: &Tensor) -> Result<Tensor> {
+        let (b, two, c, l, _) = latents.dims5()?;
+        let tok = patchify(&latents.reshape((b * two, c, l, l))?, self.config.patch)?;
+        Ok(tok.reshape((b, two * self.config.tokens_per_camera(), self.config.token_dim()))?)
+    }
+
+    /// The flat target vectors `[B, F]` of a batch.
+    fn targets(&self, batch: &Batch) -> Result<Tensor> {
+        let parts = [
+            batch.actions.flatten_from(1)?,
+            self.tokens(&batch.future_latents)?.flatten_from(1)?,
+            batch.future_proprio.clone(),
+            batch.value.affine(2.0, -1.0)?,
+        ];
+        Ok(Tensor::cat(&parts, 1)?)
+    }
+
+    /// Rectified-flow loss of a batch (a scalar; noise and times seeded by `batch.seed`).
+    pub fn loss(&self, batch: &Batch) -> Result<Tensor> {
+        let x1 = self.targets(batch)?;
+        let (b, f) = x1.dims2()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(batch.seed);
+        let x0 = Tensor::from_vec(gaussian(&mut rng, b * f, 1.0), (b, f), &self.device)?;
+        let t: Vec<f32> = (0..b).map(|_| rng.random::<f32>()).collect();
+        let t = Tensor::from_vec(t, b, &self.device)?;
+        let tc = t.reshape((b, 1))?;
+        let xt = (x1.broadcast_mul(&tc)? + x0.broadcast_mul(&(1.0 - &tc)?)?)?;
+        let cond = Condition {
+            latents: self.tokens(&batch.latents)?,
+            proprio: batch.proprio.clone(),
+            text: batch.text.clone(),
+        };
+        let v = self.dit.forward(&cond, &xt, &t)?;
+        let w = Tensor::from_vec(self.config.loss_entry_weights(b), (1, f), &self.device)?;
+        Ok((v - (x1 - x0)?)?.sqr()?.broadcast_mul(&w)?.sum_all()?)
+    }
+
+    /// Integrates the flow from seeded noise: flat predictions `[B, F]`.
+    fn sample(&self, cond: &Condition, opts: &PredictOptions) -> Result<Tensor> {
+        let b = cond.proprio.dims2()?.0;
+        let f = self.dit.layout().len();
+        let steps = if opts.steps == 0 { self.config.flow_steps } else { opts.steps };
+        let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+        let mut x = Tensor::from_vec(gaussian(&mut rng, b * f, opts.temperature), (b, f), &self.device)?;
+        let dt = 1.0 / steps as f64;
+        for k in 0..steps {
+            let t = Tensor::full((k as f64 * dt) as f32, b, &self.device)?;
+            x = (&x + (self.dit.forward(cond, &x, &t)? * dt)?)?;
+        }
+        Ok(x)
+    }
+}
+
+impl WorldActionModel for CandleWam {
+    fn resolution(&self) -> u32 {
+        self.config.resolution() as u32
+    }
+
+    /// Predictions with `opts.steps` Euler steps (0 = the config's `flow_steps`).
+    fn predict(
+        &self,
+        obs: &[Observation],
+        instructions: &[&str],
+        opts: &PredictOptions,
+    ) -> Result<Vec<Prediction>> {
+        if obs.len() != instructions.len() {
+            return Err(Error::InvalidArgument(format!(
+                "{} observations but {} instructions",
+                obs.len(),
+                instructions.len()
+            )));
+        }
+        if obs.is_empty() {
+            return Ok(Vec::new());
+        }
+        let b = obs.len();
+        let images: Vec<_> = obs.iter().flat_map(|o| [o.agentview.clone(), o.wrist.clone()]).collect();
+        let z = self.tokenizer.encode(&images_to_tensor(&images, &self.device)?)?;
+        let (_, c, l, _) = z.dims4()?;
+        let proprio: Vec<f32> = obs.iter().flat_map(|o| self.stats.normalize_proprio(&o.proprio)).collect();
+        let cond = Condition {
+            latents: self.tokens(&z.reshape((b, 2, c, l, l))?)?,
+            proprio: Tensor::from_vec(proprio, (b, PROPRIO_DIM), &self.device)?,
+            text: self.text.encode_batch(instructions, &self.device)?,
+        };
+        let x = self.sample(&cond, opts)?;
+        let layout = self.dit.layout();
+        let lat = x.narrow(1, layout.action_len(), layout.latent_len())?;
+        let lat = lat.reshape((2 * b, layout.tokens, layout.token_dim))?.clamp(-1f32, 1f32)?;
+        let frames =
+            tensor_to_images(&self.tokenizer.decode(&unpatchify(&lat, self.config.patch, c, l)?)?)?;
+        let rows = x.to_vec2::<f32>()?;
+        let mut out = Vec::with_capacity(b);
+        for (row, pair) in rows.iter().zip(frames.chunks_exact(2)) {
+            let actions = row[..layout.action_len()]
+                .chunks_exact(ACTION_DIM)
+                .map(|a| self.stats.denormalize_action(&std::array::from_fn(|k| a[k])))
+                .collect();
+            let p = &row[layout.proprio_offset()..layout.value_offset()];
+            let proprio = self.stats.denormalize_proprio(&std::array::from_fn(|k| p[k]));
+            let value = ((row[layout.value_offset()] + 1.0) * 0.5).clamp(0.0, 1.0);
+            let future = Observation { agentview: pair[0].clone(), wrist: pair[1].clone(), proprio };
+            out.push(Prediction { actions, future, value });
+        }
+        Ok(out)
+    }
+}
+
+/// AdamW training of a [`CandleWam`] with warm-up + cosine decay and global gradient-norm clipping.
+pub struct Trainer {
+    model: CandleWam,
+    vars: Vec<Var>,
+    opt: AdamW,
+    cfg: TrainConfig,
+    step: usize,
+    last_grad_norm: f32,
+}
+
+impl Trainer {
+    /// A trainer of `model`'s transformer.
+    pub fn new(model: CandleWam, cfg: TrainConfig) -> Result<Trainer> {
+        let vars = model.trainable_vars()?;
+        let params = ParamsAdamW { lr: cfg.lr_at(0), weight_decay: cfg.weight_decay, ..Default::default() };
+        let opt = AdamW::new(vars.clone(), params)?;
+        Ok(Trainer { model, vars, opt, cfg, step: 0, last_grad_norm: 0.0 })
+    }
+
+    /// One optimisation step on `batch`; returns the loss before the update. A non-finite loss is an
+    /// error and leaves the weights untouched.
+    pub fn step(&mut self, batch: &Batch) -> Result<f32> {
+        self.opt.set_learning_rate(self.cfg.lr_at(self.step));
+        let loss = self.model.loss(batch)?;
+        let value = loss.to_scalar::<f32>()?;
+        if !value.is_finite() {
+            return Err(Error::Model(format!("non-finite loss {value} at step {}", self.step)));
+        }
+        let mut grads = loss.backward()?;
+        let squares = self
+            .vars
+            .iter()
+            .filter_map(|v| grads.get(v.as_tensor()))
+            .map(|g| g.sqr()?.sum_all())
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        let norm = if squares.is_empty() {
+            0.0
+        } else {
+            Tensor::stack(&squares, 0)?.sum_all()?.sqrt()?.to_scalar::<f32>()?
+        };
+        self.last_grad_norm = norm;
+        if self.cfg.grad_clip > 0.0 && f64::from(norm) > self.cfg.grad_clip {
+            let scale = self.cfg.grad_clip / f64::from(norm);
+            for v in &self.vars {
+                if let Some(g) = grads.remove(v.as_tensor()) {
+                    grads.insert(v.as_tensor(), (g * scale)?);
+                }
+            }
+        }
+        self.opt.step(&grads)?;
+        self.step += 1;
+        Ok(value)
+    }
+
+    /// `steps` steps on batches from `sampler`, calling `on_step(step, loss)` after each; returns the
+    /// last loss.
+    pub fn train(
+        &mut self,
+        set: &SampleSet,
+        sampler: &mut super::samples::BatchSampler,
+        steps: usize,
+        on_step: &mut dyn FnMut(usize, f32),
+    ) -> Result<f32> {
+        let mut last = f32::NAN;
+        for _ in 0..steps {
+            last = self.step(&sampler.next_batch(set)?)?;
+            on_step(self.step, last);
+        }
+        Ok(last)
+    }
+
+    /// Steps done so far.
+    pub fn steps_done(&self) -> usize {
+        self.step
+    }
+
+    /// Global gradient norm of the last step (before clipping).
+    pub fn last_grad_norm(&self) -> f32 {
+        self.last_grad_norm
+    }
+
+    /// Learning rate of the next step.
+    pub fn learning_rate(&self) -> f64 {
+        self.cfg.lr_at(self.step)
+    }
+
+    /// The model being trained.
+    pub fn model(&self) -> &CandleWam {
+        &self.model
+    }
+
+    /// The trained model.
+    pub fn into_model(self) -> CandleWam {
+        self.model
+    }
+}

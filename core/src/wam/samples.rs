@@ -1,0 +1,266 @@
+//! Training samples for the WAM, built from [`Episode`]s.
+//!
+//! Sample `t` of an episode of `T` steps: the current observation (both cameras, proprio), the action
+//! chunk `a_t .. a_{t+H-1}` (past the end, the last action repeats), the observation at the future frame
+//! `min(t + H, T - 1)` and the value target ([`super::value`]). Actions and proprio are normalised to
+//! [-1, 1] with the model's [`NormStats`].
+//!
+//! The image tokenizer and the text encoder are frozen, so a [`SampleSet`] encodes every frame and
+//! every instruction once, up front, and keeps the latents on the model's device; a mini-batch is then
+//! a few `index_select`s plus small host-to-device copies. [`BatchSampler`] draws seeded, epoch-shuffled
+//! mini-batches.
+
+use candle_core::{Device, Tensor};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::text::TextEncoder;
+use super::tokenizer::{ImageTokenizer, images_to_tensor};
+use super::value::{GAMMA, future_index, value_target};
+use super::{ACTION_DIM, CHUNK, PROPRIO_DIM};
+use crate::data::{Episode, Image, NormStats};
+use crate::error::{Error, Result};
+
+/// Frames encoded per tokenizer call.
+const ENCODE_CHUNK: usize = 64;
+
+/// One mini-batch, on the model's device (all f32).
+#[derive(Clone, Debug)]
+pub struct Batch {
+    /// Current tokenizer latents `[B, 2, C, L, L]` (agentview, wrist).
+    pub latents: Tensor,
+    /// Current normalised proprio `[B, 9]`.
+    pub proprio: Tensor,
+    /// Frozen text features of the instructions `[B, text_dim]`.
+    pub text: Tensor,
+    /// Normalised action chunks `[B, H, 7]`.
+    pub actions: Tensor,
+    /// Future tokenizer latents `[B, 2, C, L, L]`.
+    pub future_latents: Tensor,
+    /// Future normalised proprio `[B, 9]`.
+    pub future_proprio: Tensor,
+    /// Value targets in [0, 1], `[B, 1]`.
+    pub value: Tensor,
+    /// Seed of the flow-matching noise and times drawn for this batch.
+    pub seed: u64,
+}
+
+impl Batch {
+    /// Batch size.
+    pub fn len(&self) -> usize {
+        self.proprio.dims().first().copied().unwrap_or(0)
+    }
+
+    /// Whether the batch holds no sample.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+#[derive(Clone, Debug)]
+struct Sample {
+    frame: u32,
+    future: u32,
+    instruction: u32,
+    actions: [[f32; ACTION_DIM]; CHUNK],
+    value: f32,
+}
+
+/// Every sample of a set of episodes with the frozen encodings precomputed (see the module docs).
+#[derive(Clone, Debug)]
+pub struct SampleSet {
+    frames: Tensor,
+    text: Tensor,
+    proprio: Vec<[f32; PROPRIO_DIM]>,
+    samples: Vec<Sample>,
+    instructions: Vec<String>,
+}
+
+fn check_finite(values: &[f32], what: &str) -> Result<()> {
+    if values.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(Error::InvalidArgument(format!("episode holds a non-finite {what}")))
+    }
+}
+
+impl SampleSet {
+    /// Encodes every step of `episodes` (empty episodes are skipped) with the frozen `tokenizer` and
+    /// `text` encoder on `device`. Fails when there is no step, an image does not have the tokenizer's
+    /// resolution, or an action or proprio is not finite.
+    pub fn build(
+        episodes: &[&Episode],
+        stats: &NormStats,
+        tokenizer: &ImageTokenizer,
+        text: &TextEncoder,
+        device: &Device,
+    ) -> Result<SampleSet> {
+        let mut instructions: Vec<String> = Vec::new();
+        let mut proprio = Vec::new();
+        let mut samples = Vec::new();
+        let mut frames = Vec::new();
+        let mut pending: Vec<Image> = Vec::with_capacity(2 * ENCODE_CHUNK);
+        let flush = |pending: &mut Vec<Image>, frames: &mut Vec<Tensor>| -> Result<()> {
+            if !pending.is_empty() {
+                let z = tokenizer.encode(&images_to_tensor(pending, device)?)?;
+                let (n, c, h, w) = z.dims4()?;
+                frames.push(z.reshape((n / 2, 2, c, h, w))?);
+                pending.clear();
+            }
+            Ok(())
+        };
+        for ep in episodes.iter().filter(|e| !e.steps.is_empty()) {
+            let instruction = match instructions.iter().position(|i| *i == ep.meta.instruction) {
+                Some(i) => i,
+                None => {
+                    instructions.push(ep.meta.instruction.clone());
+                    instructions.len() - 1
+                }
+            };
+            let base = proprio.len();
+            let len = ep.steps.len();
+            let actions: Vec<[f32; ACTION_DIM]> = ep
+                .steps
+                .iter()
+                .map(|s| check_finite(&s.action, "action").map(|()| stats.normalize_action(&s.action)))
+                .collect::<Result<_>>()?;
+            for (t, step) in ep.steps.iter().enumerate() {
+                check_finite(&step.obs.proprio, "proprio")?;
+                proprio.push(stats.normalize_proprio(&step.obs.proprio));
+                let chunk = std::array::from_fn(|k| actions[(t + k).min(len - 1)]);
+                samples.push(Sample {
+                    frame: (base + t) as u32,
+                    future: (base + future_index(t, len, CHUNK)) as u32,
+                    instruction: instruction as u32,
+                    actions: chunk,
+                    value: value_target(t, len, ep.meta.success, CHUNK, GAMMA),
+                });
+                pending.push(step.obs.agentview.clone());
+                pending.push(step.obs.wrist.clone());
+                if pending.len() >= 2 * ENCODE_CHUNK {
+                    flush(&mut pending, &mut frames)?;
+                }
+            }
+        }
+        flush(&mut pending, &mut frames)?;
+        if samples.is_empty() {
+            return Err(Error::InvalidArgument("a sample set needs at least one step".into()));
+        }
+        let names: Vec<&str> = instructions.iter().map(String::as_str).collect();
+        Ok(SampleSet {
+            frames: Tensor::cat(&frames, 0)?,
+            text: text.encode_batch(&names, device)?,
+            proprio,
+            samples,
+            instructions,
+        })
+    }
+
+    /// Number of samples (steps).
+    pub fn len(&self) -> usize {
+        self.samples.len()
+    }
+
+    /// Whether the set is empty (never, once built).
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+
+    /// The distinct instructions, in order of first appearance.
+    pub fn instructions(&self) -> &[String] {
+        &self.instructions
+    }
+
+    /// All frame latents `[frames, 2, C, L, L]` (agentview, wrist).
+    pub fn frame_latents(&self) -> &Tensor {
+        &self.frames
+    }
+
+    /// The samples at `indices` as a [`Batch`] whose flow noise is seeded by `seed`.
+    pub fn batch(&self, indices: &[usize], seed: u64) -> Result<Batch> {
+        if indices.is_empty() {
+            return Err(Error::InvalidArgument("empty batch".into()));
+        }
+        let picked: Vec<&Sample> = indices
+            .iter()
+            .map(|&i| {
+                self.samples.get(i).ok_or_else(|| {
+                    Error::InvalidArgument(format!(
+                        "sample {i} out of range ({} samples)",
+                        self.samples.len()
+                    ))
+                })
+            })
+            .collect::<Result<_>>()?;
+        let b = picked.len();
+        let device = self.frames.device();
+        let index =
+            |f: &dyn Fn(&Sample) -> u32| Tensor::from_vec(picked.iter().map(|s| f(s)).collect(), b, device);
+        let proprio_of = |frame: u32| self.proprio[frame as usize];
+        let host = |v: Vec<f32>, shape: &[usize]| Tensor::from_vec(v, shape, device);
+        let actions: Vec<f32> = picked.iter().flat_map(|s| s.actions.iter().flatten().copied()).collect();
+        Ok(Batch {
+            latents: self.frames.index_select(&index(&|s| s.frame)?, 0)?,
+            proprio: host(picked.iter().flat_map(|s| proprio_of(s.frame)).collect(), &[b, PROPRIO_DIM])?,
+            text: self.text.index_select(&index(&|s| s.instruction)?, 0)?,
+            actions: host(actions, &[b, CHUNK, ACTION_DIM])?,
+            future_latents: self.frames.index_select(&index(&|s| s.future)?, 0)?,
+            future_proprio: host(
+                picked.iter().flat_map(|s| proprio_of(s.future)).collect(),
+                &[b, PROPRIO_DIM],
+            )?,
+            value: host(picked.iter().map(|s| s.value).collect(), &[b, 1])?,
+            seed,
+        })
+    }
+
+    /// A seeded sampler of mini-batches of `batch_size` over this set.
+    pub fn sampler(&self, batch_size: usize, seed: u64) -> Result<BatchSampler> {
+        BatchSampler::new(self.len(), batch_size, seed)
+    }
+}
+
+/// Seeded, epoch-shuffled mini-batch indices: every sample appears once per epoch (a batch larger
+/// than the set spans epochs).
+#[derive(Clone, Debug)]
+pub struct BatchSampler {
+    len: usize,
+    batch_size: usize,
+    rng: ChaCha8Rng,
+    order: Vec<usize>,
+    pos: usize,
+}
+
+impl BatchSampler {
+    /// A sampler over `len` samples; fails when either count is zero.
+    pub fn new(len: usize, batch_size: usize, seed: u64) -> Result<BatchSampler> {
+        if len == 0 || batch_size == 0 {
+            return Err(Error::InvalidArgument("a sampler needs samples and a positive batch size".into()));
+        }
+        let rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5741_4D53_414D_504C);
+        Ok(BatchSampler { len, batch_size, rng, order: (0..len).collect(), pos: len })
+    }
+
+    /// The next batch of indices.
+    pub fn next_indices(&mut self) -> Vec<usize> {
+        let mut out = Vec::with_capacity(self.batch_size);
+        while out.len() < self.batch_size {
+            if self.pos == self.len {
+                self.order.shuffle(&mut self.rng);
+                self.pos = 0;
+            }
+            let take = (self.batch_size - out.len()).min(self.len - self.pos);
+            out.extend_from_slice(&self.order[self.pos..self.pos + take]);
+            self.pos += take;
+        }
+        out
+    }
+
+    /// The next batch of `set` (indices and noise seed from this sampler).
+    pub fn next_batch(&mut self, set: &SampleSet) -> Result<Batch> {
+        let indices = self.next_indices();
+        let seed = self.rng.random::<u64>();
+        set.batch(&indices, seed)
+    }
+}
