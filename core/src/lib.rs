@@ -18,6 +18,7 @@
 
 pub mod data;
 pub mod error;
+pub mod eval;
 pub mod render;
 pub mod sim;
 pub mod suites;

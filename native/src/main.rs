@@ -8,10 +8,17 @@ mod args;
 mod cmd;
 mod errors;
 mod files;
+mod model_io;
 mod png_out;
 mod ui;
+mod xarm;
 
 use clap::Parser;
+
+/// mimalloc: candle allocates a fresh buffer for nearly every tensor op, and the system allocator
+/// returns large ones to the OS (page faults on every step); mimalloc keeps them.
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 /// ReGen: continual imitation learning with World Action Models.
 #[derive(Debug, Parser)]

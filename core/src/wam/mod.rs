@@ -4,11 +4,13 @@
 //! The trait speaks plain Rust types ([`Observation`], instructions as text) so that any model — the
 //! default candle WAM, a larger port, a remote server — can stand behind it.
 
+pub mod augment;
 pub mod checkpoint;
 pub mod config;
 pub mod dit;
 pub mod model;
 pub mod ops;
+pub mod optim;
 pub mod samples;
 pub mod scenes;
 #[cfg(test)]

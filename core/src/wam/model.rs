@@ -10,13 +10,14 @@
 use std::collections::HashMap;
 
 use candle_core::{DType, Device, Tensor, Var};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use candle_nn::{VarBuilder, VarMap};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::config::{TrainConfig, WamConfig};
 use super::dit::{Condition, Dit, gaussian, patchify, unpatchify};
 use super::ops::seeded_var_builder;
+use super::optim::{AdamW, AdamWParams};
 use super::samples::{Batch, SampleSet};
 use super::text::TextEncoder;
 use super::tokenizer::{ImageTokenizer, images_to_tensor, tensor_to_images};
@@ -67,6 +68,17 @@ impl CandleWam {
             .collect::<Result<HashMap<_, _>>>()?;
         drop(data);
         CandleWam::from_parts(config, tensors, stats, None, device)
+    }
+
+    /// A fresh transformer around a trained tokenizer given as tensors (see
+    /// [`super::checkpoint::tokenizer_from_bytes`]).
+    pub fn with_tokenizer_tensors(
+        config: WamConfig,
+        tokenizer: HashMap<String, Tensor>,
+        stats: NormStats,
+        device: &Device,
+    ) -> Result<CandleWam> {
+        CandleWam::from_parts(config, tokenizer, stats, None, device)
     }
 
     /// Builds the model from its parts; `dit` (when given) replaces the fresh transformer weights and
@@ -168,10 +180,15 @@ impl CandleWam {
 
     /// The trainable variables (the transformer; the tokenizer is frozen), sorted by name.
     pub fn trainable_vars(&self) -> Result<Vec<Var>> {
+        Ok(self.named_trainable_vars()?.into_iter().map(|(_, v)| v).collect())
+    }
+
+    /// The trainable variables with their names, sorted by name.
+    pub fn named_trainable_vars(&self) -> Result<Vec<(String, Var)>> {
         let data = self.varmap.data().lock().map_err(|_| lock_err())?;
-        let mut named: Vec<(&String, &Var)> = data.iter().collect();
-        named.sort_by(|a, b| a.0.cmp(b.0));
-        Ok(named.into_iter().map(|(_, v)| v.clone()).collect())
+        let mut named: Vec<(String, Var)> = data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+        named.sort_by(|a, b| a.0.cmp(&b.0));
+        Ok(named)
     }
 
     /// Number of trainable parameters.
@@ -306,16 +323,30 @@ pub struct Trainer {
 impl Trainer {
     /// A trainer of `model`'s transformer.
     pub fn new(model: CandleWam, cfg: TrainConfig) -> Result<Trainer> {
-        let vars = model.trainable_vars()?;
-        let params = ParamsAdamW { lr: cfg.lr_at(0), weight_decay: cfg.weight_decay, ..Default::default() };
-        let opt = AdamW::new(vars.clone(), params)?;
+        let named = model.named_trainable_vars()?;
+        let vars = named.iter().map(|(_, v)| v.clone()).collect();
+        let params = AdamWParams { lr: cfg.lr_at(0), weight_decay: cfg.weight_decay, ..Default::default() };
+        let opt = AdamW::new(named, params)?;
         Ok(Trainer { model, vars, opt, cfg, step: 0, last_grad_norm: 0.0 })
+    }
+
+    /// The optimiser state (see [`AdamW::state`]); with the model's weights it is all a resumed run
+    /// needs besides the data order.
+    pub fn optimizer_state(&self) -> Result<Vec<(String, Tensor)>> {
+        self.opt.state()
+    }
+
+    /// Restores an optimiser state saved by [`Self::optimizer_state`]; the step count follows it.
+    pub fn load_optimizer_state(&mut self, state: &HashMap<String, Tensor>) -> Result<()> {
+        self.opt.load_state(state)?;
+        self.step = self.opt.steps();
+        Ok(())
     }
 
     /// One optimisation step on `batch`; returns the loss before the update. A non-finite loss is an
     /// error and leaves the weights untouched.
     pub fn step(&mut self, batch: &Batch) -> Result<f32> {
-        self.opt.set_learning_rate(self.cfg.lr_at(self.step));
+        self.opt.params.lr = self.cfg.lr_at(self.step);
         let loss = self.model.loss(batch)?;
         let value = loss.to_scalar::<f32>()?;
         if !value.is_finite() {

@@ -15,6 +15,7 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use super::augment::AugmentConfig;
 use super::text::TextEncoder;
 use super::tokenizer::{ImageTokenizer, images_to_tensor};
 use super::value::{GAMMA, future_index, value_target};
@@ -70,7 +71,10 @@ struct Sample {
 /// Every sample of a set of episodes with the frozen encodings precomputed (see the module docs).
 #[derive(Clone, Debug)]
 pub struct SampleSet {
+    /// Latents of every frame `[(1 + copies) * frames, 2, C, L, L]`: the clean frames, then each
+    /// augmented copy of all of them.
     frames: Tensor,
+    copies: usize,
     text: Tensor,
     proprio: Vec<[f32; PROPRIO_DIM]>,
     samples: Vec<Sample>,
@@ -95,6 +99,20 @@ impl SampleSet {
         tokenizer: &ImageTokenizer,
         text: &TextEncoder,
         device: &Device,
+    ) -> Result<SampleSet> {
+        SampleSet::build_augmented(episodes, stats, tokenizer, text, device, &AugmentConfig::none(), 0)
+    }
+
+    /// [`Self::build`], plus `aug.copies` augmented variants of every frame (drawn from a generator
+    /// seeded by `seed`) that mini-batches use as inputs (see [`super::augment`]).
+    pub fn build_augmented(
+        episodes: &[&Episode],
+        stats: &NormStats,
+        tokenizer: &ImageTokenizer,
+        text: &TextEncoder,
+        device: &Device,
+        aug: &AugmentConfig,
+        seed: u64,
     ) -> Result<SampleSet> {
         let mut instructions: Vec<String> = Vec::new();
         let mut proprio = Vec::new();
@@ -147,9 +165,24 @@ impl SampleSet {
         if samples.is_empty() {
             return Err(Error::InvalidArgument("a sample set needs at least one step".into()));
         }
+        let mut augmented = Vec::new();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x4155_474D_454E_5400);
+        for _ in 0..aug.copies {
+            for ep in episodes.iter().filter(|e| !e.steps.is_empty()) {
+                for step in &ep.steps {
+                    pending.push(aug.apply(&step.obs.agentview, &mut rng));
+                    pending.push(aug.apply(&step.obs.wrist, &mut rng));
+                    if pending.len() >= 2 * ENCODE_CHUNK {
+                        flush(&mut pending, &mut augmented)?;
+                    }
+                }
+            }
+            flush(&mut pending, &mut augmented)?;
+        }
         let names: Vec<&str> = instructions.iter().map(String::as_str).collect();
         Ok(SampleSet {
-            frames: Tensor::cat(&frames, 0)?,
+            frames: Tensor::cat(&[frames, augmented].concat(), 0)?,
+            copies: aug.copies,
             text: text.encode_batch(&names, device)?,
             proprio,
             samples,
@@ -172,9 +205,14 @@ impl SampleSet {
         &self.instructions
     }
 
-    /// All frame latents `[frames, 2, C, L, L]` (agentview, wrist).
-    pub fn frame_latents(&self) -> &Tensor {
-        &self.frames
+    /// The clean frame latents `[frames, 2, C, L, L]` (agentview, wrist).
+    pub fn frame_latents(&self) -> Result<Tensor> {
+        Ok(self.frames.narrow(0, 0, self.proprio.len())?)
+    }
+
+    /// Augmented variants per frame.
+    pub fn augment_copies(&self) -> usize {
+        self.copies
     }
 
     /// The samples at `indices` as a [`Batch`] whose flow noise is seeded by `seed`.
@@ -195,13 +233,23 @@ impl SampleSet {
             .collect::<Result<_>>()?;
         let b = picked.len();
         let device = self.frames.device();
+        let n_frames = self.proprio.len() as u32;
+        // Per sample, the input is the clean frame (variant 0) or one of its augmented copies.
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5649_4557_0000_0000);
+        let inputs: Vec<u32> = picked
+            .iter()
+            .map(|s| match self.copies {
+                0 => s.frame,
+                c => s.frame + n_frames * rng.random_range(0..=c as u32),
+            })
+            .collect();
         let index =
             |f: &dyn Fn(&Sample) -> u32| Tensor::from_vec(picked.iter().map(|s| f(s)).collect(), b, device);
         let proprio_of = |frame: u32| self.proprio[frame as usize];
         let host = |v: Vec<f32>, shape: &[usize]| Tensor::from_vec(v, shape, device);
         let actions: Vec<f32> = picked.iter().flat_map(|s| s.actions.iter().flatten().copied()).collect();
         Ok(Batch {
-            latents: self.frames.index_select(&index(&|s| s.frame)?, 0)?,
+            latents: self.frames.index_select(&Tensor::from_vec(inputs, b, device)?, 0)?,
             proprio: host(picked.iter().flat_map(|s| proprio_of(s.frame)).collect(), &[b, PROPRIO_DIM])?,
             text: self.text.index_select(&index(&|s| s.instruction)?, 0)?,
             actions: host(actions, &[b, CHUNK, ACTION_DIM])?,
@@ -255,6 +303,14 @@ impl BatchSampler {
             self.pos += take;
         }
         out
+    }
+
+    /// Advances past `batches` batches without building them (a resumed run replays the data order).
+    pub fn skip(&mut self, batches: usize) {
+        for _ in 0..batches {
+            self.next_indices();
+            self.rng.random::<u64>();
+        }
     }
 
     /// The next batch of `set` (indices and noise seed from this sampler).

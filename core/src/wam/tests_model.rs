@@ -287,7 +287,7 @@ fn sample_set_targets_and_sampler() {
     let set = model.sample_set(&[&ep, &fail, &episode(0, 2, true, 32)]).unwrap();
     assert_eq!(set.len(), 25);
     assert_eq!(set.instructions().len(), 2);
-    assert_eq!(set.frame_latents().dims(), &[25, 2, 8, 8, 8]);
+    assert_eq!(set.frame_latents().unwrap().dims(), &[25, 2, 8, 8, 8]);
     // Sample 10 of `ep`: future frame 19, chunk 10..19 then the last action repeated, value 1.
     let b = set.batch(&[10, 1, 22], 0).unwrap();
     assert_eq!(b.len(), 3);
@@ -297,7 +297,7 @@ fn sample_set_targets_and_sampler() {
     assert_eq!(acts[0][15], stats.normalize_action(&ep.steps[19].action));
     assert_eq!(acts[0][9], acts[0][15]);
     let fut = b.future_latents.get(0).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
-    let frame19 = set.frame_latents().get(19).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let frame19 = set.frame_latents().unwrap().get(19).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
     assert_eq!(fut, frame19);
     let fp = b.future_proprio.to_vec2::<f32>().unwrap();
     assert_eq!(fp[1], stats.normalize_proprio(&ep.steps[17].obs.proprio).to_vec());
@@ -339,4 +339,40 @@ fn trains_and_predicts_on_a_rendered_expert_episode() {
     let obs = [ep.steps[0].obs.clone()];
     let p = trainer.model().predict(&obs, &[task.instruction], &PredictOptions::default()).unwrap();
     assert_eq!((p[0].actions.len(), p[0].future.agentview.width), (CHUNK, 32));
+}
+
+#[test]
+fn augmented_inputs_vary_but_targets_stay_clean() {
+    use super::augment::AugmentConfig;
+    let ep = episode(12, 0, true, 32);
+    let model = tiny_model(&[&ep]);
+    let aug = AugmentConfig { copies: 2, ..AugmentConfig::default() };
+    let set = SampleSet::build_augmented(
+        &[&ep],
+        model.stats(),
+        model.tokenizer(),
+        model.text_encoder(),
+        model.device(),
+        &aug,
+        5,
+    )
+    .unwrap();
+    assert_eq!((set.len(), set.augment_copies()), (12, 2));
+    let clean = model.sample_set(&[&ep]).unwrap();
+    let flat = |t: &candle_core::Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let idx: Vec<usize> = (0..12).collect();
+    let (mut differs, mut same) = (0, 0);
+    for seed in 0..4 {
+        let a = set.batch(&idx, seed).unwrap();
+        let c = clean.batch(&idx, seed).unwrap();
+        assert_eq!(flat(&a.future_latents), flat(&c.future_latents), "targets must stay clean");
+        assert_eq!(a.actions.to_vec3::<f32>().unwrap(), c.actions.to_vec3::<f32>().unwrap());
+        for i in 0..12 {
+            let (ai, ci) = (a.latents.get(i).unwrap(), c.latents.get(i).unwrap());
+            if flat(&ai) == flat(&ci) { same += 1 } else { differs += 1 }
+        }
+        // Seeded: the same batch seed picks the same variants.
+        assert_eq!(flat(&a.latents), flat(&set.batch(&idx, seed).unwrap().latents));
+    }
+    assert!(differs > 0 && same > 0, "variants picked: {differs} augmented, {same} clean");
 }

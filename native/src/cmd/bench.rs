@@ -1,4 +1,5 @@
-//! `regen bench ...`: throughput of the simulator and the renderer.
+//! `regen bench ...`: throughput of the simulator and the renderer (`bench train|infer`, the WAM's,
+//! live in [`super::bench_model`]).
 //!
 //! `bench sim` runs `envs` worlds in lockstep, each driven by its task's scripted expert (task
 //! `e % num_tasks`, train init states cycling through 0..50; an env whose expert finishes or
@@ -25,6 +26,10 @@ use crate::ui::Ui;
 pub enum BenchCommand {
     /// Simulator and renderer throughput (physics-only, physics + cameras, render-only).
     Sim(SimBenchArgs),
+    /// Samples/s of a WAM training step.
+    Train(super::bench_model::ModelBenchArgs),
+    /// Samples/s of a WAM prediction (all flow steps).
+    Infer(super::bench_model::ModelBenchArgs),
 }
 
 /// `regen bench sim`.
@@ -51,6 +56,8 @@ pub struct SimBenchArgs {
 pub fn run(cmd: BenchCommand, ui: &Ui) -> anyhow::Result<()> {
     match cmd {
         BenchCommand::Sim(a) => sim(a, ui),
+        BenchCommand::Train(a) => super::bench_model::train(a, ui),
+        BenchCommand::Infer(a) => super::bench_model::infer(a, ui),
     }
 }
 

@@ -33,9 +33,13 @@ pub struct DemosArgs {
     /// Tasks: `all`, a range `0-9`, a list `0,3,5` or a mix `0-3,7`.
     #[arg(long, default_value = "all")]
     tasks: TaskList,
-    /// Expert attempts per task: train init states 0..episodes (at most 50).
+    /// Expert attempts per task: init states 0..episodes of `--split` (at most 50).
     #[arg(long, default_value_t = 50, value_parser = parse_episodes)]
     episodes: usize,
+    /// Init-state split: `train` (the demonstrations models learn from) or `test` (held-out demos,
+    /// e.g. for `regen eval --imagine`; write them to another `--out`).
+    #[arg(long, value_enum, default_value = "train")]
+    split: super::SplitArg,
     /// Image side in pixels (16..=512).
     #[arg(long, default_value_t = 64, value_parser = parse_res)]
     res: u32,
@@ -146,7 +150,7 @@ pub fn run(a: DemosArgs, ui: &Ui) -> anyhow::Result<()> {
                     slots.push(Slot::Kept(ep.steps.len()));
                 }
                 None => {
-                    let init = a.suite.init_state(TaskId(t.id), Split::Train, i)?;
+                    let init = a.suite.init_state(TaskId(t.id), Split::from(a.split), i)?;
                     let seed = expert_seed(a.seed, t.id, i);
                     let max_steps = a.suite.step_budget();
                     slots.push(Slot::Run(jobs.len()));

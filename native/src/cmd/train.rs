@@ -1,0 +1,352 @@
+//! `regen train`: trains the default candle WAM on demonstration episodes.
+//!
+//! A run lives in its `--out` folder:
+//! * `run.json` — everything that defines the run (suite, tasks, data, preset config, optimiser,
+//!   augmentation, seeds, the init checkpoint); `--resume` reads it back and refuses different flags;
+//! * `model.safetensors` + `model.json` — the latest model (the trained model at the end);
+//! * `progress.json` — steps done, loss curve, time spent;
+//! * `checkpoints/step-NNNNNN/` — model, optimiser state (moments and step) and progress of one step,
+//!   and `checkpoints/latest`, the name of the newest complete one (written last, atomically; older
+//!   checkpoints are then removed).
+//!
+//! Every file is written atomically, and a checkpoint counts only once `latest` names it. The data order is a function of the seed and the step, so a
+//! killed run resumed with `--resume` reaches the same weights as an uninterrupted one.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Args;
+use candle_core::{Device, Tensor};
+use regen_core::data::{Episode, NormStats};
+use regen_core::suites::Suite;
+use regen_core::wam::augment::AugmentConfig;
+use regen_core::wam::checkpoint::tokenizer_from_bytes;
+use regen_core::wam::{CandleWam, SampleSet, TrainConfig, Trainer, WamConfig};
+use serde::{Deserialize, Serialize};
+
+use crate::args::{TaskList, parse_positive, parse_suite};
+use crate::errors::BadInput;
+use crate::model_io::{load_episodes, load_model, save_model, write_atomic};
+use crate::ui::Ui;
+
+/// `regen train`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Suite of the tasks to train on.
+    #[arg(long, value_parser = parse_suite)]
+    suite: Suite,
+    /// Tasks to train on: `all`, a range `0-5`, a list `0,3,5` or a mix.
+    #[arg(long, default_value = "0-5")]
+    tasks: TaskList,
+    /// Folder of demonstration MCAP files (searched recursively; only successful episodes of the
+    /// suite's selected tasks are used).
+    #[arg(long)]
+    data: PathBuf,
+    /// Run folder (created; holds the checkpoints).
+    #[arg(long)]
+    out: PathBuf,
+    /// Model preset: tiny, small or base (ignored with `--init`).
+    #[arg(long, default_value = "small")]
+    preset: String,
+    /// Optimisation steps.
+    #[arg(long, default_value_t = 2000, value_parser = parse_positive)]
+    iters: usize,
+    /// Mini-batch size.
+    #[arg(long, default_value_t = 32, value_parser = parse_positive)]
+    batch: usize,
+    /// Peak learning rate.
+    #[arg(long, default_value_t = 3e-4)]
+    lr: f64,
+    /// Warm-up steps (default: 5% of the steps).
+    #[arg(long)]
+    warmup: Option<usize>,
+    /// Seed of the weights (fresh models), the data order, the augmentation and the flow noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Augmented copies per frame (random shift + colour jitter; 0 disables augmentation).
+    #[arg(long, default_value_t = 2)]
+    aug_copies: usize,
+    /// Start from this checkpoint (its weights, config and normalisation stats) instead of a fresh
+    /// model: the continual-learning stages fine-tune this way.
+    #[arg(long)]
+    init: Option<PathBuf>,
+    /// The frozen image tokenizer for a fresh model (`regen train-tokenizer` writes it).
+    #[arg(long, default_value = "models/tokenizer.safetensors")]
+    tokenizer: PathBuf,
+    /// Write a checkpoint every this many steps (and at the end).
+    #[arg(long, default_value_t = 250, value_parser = parse_positive)]
+    checkpoint_every: usize,
+    /// Continue the run in `--out` from its last checkpoint.
+    #[arg(long)]
+    resume: bool,
+}
+
+/// What defines a run (`run.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunConfig {
+    /// Suite name.
+    pub suite: String,
+    /// Task ids.
+    pub tasks: Vec<usize>,
+    /// Data folder.
+    pub data: PathBuf,
+    /// Steps.
+    pub iters: usize,
+    /// Batch size.
+    pub batch: usize,
+    /// Seed.
+    pub seed: u64,
+    /// Optimiser schedule.
+    pub optim: TrainConfig,
+    /// Augmentation.
+    pub augment: AugmentConfig,
+    /// Initial checkpoint, if fine-tuning.
+    pub init: Option<PathBuf>,
+    /// Tokenizer file of a fresh model.
+    pub tokenizer: Option<PathBuf>,
+    /// The model's hyper-parameters.
+    pub model: WamConfig,
+}
+
+/// `progress.json` and the `--json` summary.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct Progress {
+    /// Steps done.
+    pub steps: usize,
+    /// Steps of the run.
+    pub iters: usize,
+    /// (step, mean loss over the last logging window).
+    pub loss_curve: Vec<(usize, f32)>,
+    /// Training seconds so far (all sessions of the run, excluding data loading).
+    pub train_seconds: f64,
+    /// Samples per second of the latest session.
+    pub samples_per_second: f64,
+    /// Training samples (steps of the episodes).
+    pub samples: usize,
+    /// Episodes used.
+    pub episodes: usize,
+    /// Trainable parameters.
+    pub parameters: usize,
+    /// Whether the run reached `iters`.
+    pub finished: bool,
+}
+
+const LOG_EVERY: usize = 25;
+
+/// Runs `regen train`.
+pub fn run(a: TrainArgs, ui: &Ui) -> anyhow::Result<()> {
+    let tasks: Vec<usize> = a.tasks.resolve(a.suite)?.iter().map(|t| t.id).collect();
+    let run_file = a.out.join("run.json");
+    let requested = requested_config(&a, &tasks)?;
+    let (cfg, resumed) = if a.resume && run_file.exists() {
+        let text = std::fs::read_to_string(&run_file)?;
+        let saved: RunConfig = serde_json::from_str(&text)
+            .map_err(|e| BadInput(format!("{}: not a run config: {e}", run_file.display())))?;
+        if saved != requested {
+            return Err(BadInput(format!(
+                "{} was started with other settings; resume it with the same flags (or pick a new --out)",
+                a.out.display()
+            ))
+            .into());
+        }
+        (saved, true)
+    } else {
+        if run_file.exists() {
+            return Err(BadInput(format!(
+                "{} already holds a run; pass --resume to continue it or pick a new --out",
+                a.out.display()
+            ))
+            .into());
+        }
+        (requested, false)
+    };
+
+    let load_t = Instant::now();
+    let episodes = load_episodes(&cfg.data, &cfg.suite, &cfg.tasks)?;
+    if episodes.is_empty() {
+        return Err(BadInput(format!(
+            "no successful {} episode of tasks {:?} under {}",
+            cfg.suite,
+            cfg.tasks,
+            cfg.data.display()
+        ))
+        .into());
+    }
+    let refs: Vec<&Episode> = episodes.iter().collect();
+    let device = Device::Cpu;
+    let mut model = build_model(&cfg, &refs, &device)?;
+    let mut progress = Progress::default();
+    let optim_state = match latest_checkpoint(&a.out)? {
+        Some(dir) if resumed => {
+            model = load_model(&dir)?;
+            progress = serde_json::from_str(&std::fs::read_to_string(dir.join("progress.json"))?)?;
+            ui.notice(None, &format!("resuming {} at step {}", a.out.display(), progress.steps));
+            Some(candle_core::safetensors::load(dir.join("optim.safetensors"), &device)?)
+        }
+        _ => None,
+    };
+    if !resumed {
+        std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
+        write_atomic(&run_file, serde_json::to_string_pretty(&cfg)?.as_bytes())?;
+    }
+    let res = cfg.model.resolution() as u32;
+    if let Some(bad) = refs.iter().find(|e| e.steps.first().is_some_and(|s| s.obs.agentview.width != res)) {
+        return Err(BadInput(format!(
+            "episode images are {}px but the model takes {res}px (record the demos with --res {res})",
+            bad.steps[0].obs.agentview.width
+        ))
+        .into());
+    }
+    ui.notice(None, &format!("encoding {} episodes ({} augmented copies)...", refs.len(), cfg.augment.copies));
+    let set = SampleSet::build_augmented(
+        &refs,
+        model.stats(),
+        model.tokenizer(),
+        model.text_encoder(),
+        &device,
+        &cfg.augment,
+        cfg.seed,
+    )?;
+    ui.notice(
+        None,
+        &format!("{} samples of {} episodes ready in {:.1}s", set.len(), refs.len(), load_t.elapsed().as_secs_f64()),
+    );
+    progress.iters = cfg.iters;
+    progress.samples = set.len();
+    progress.episodes = refs.len();
+    progress.parameters = model.num_params()?;
+    let mut trainer = Trainer::new(model, cfg.optim.clone())?;
+    if let Some(state) = &optim_state {
+        trainer.load_optimizer_state(state)?;
+    }
+    let done = trainer.steps_done();
+    let mut sampler = set.sampler(cfg.batch, cfg.seed)?;
+    sampler.skip(done);
+
+    let pb = ui.progress(cfg.iters as u64, "train");
+    pb.set_position(done as u64);
+    let session = Instant::now();
+    let (mut window, mut window_n) = (0f64, 0usize);
+    let mut last_save = done;
+    while trainer.steps_done() < cfg.iters {
+        let loss = trainer.step(&sampler.next_batch(&set)?)?;
+        window += f64::from(loss);
+        window_n += 1;
+        let step = trainer.steps_done();
+        let secs = session.elapsed().as_secs_f64();
+        let rate = ((step - done) * cfg.batch) as f64 / secs.max(1e-9);
+        pb.set_position(step as u64);
+        if step % LOG_EVERY == 0 || step == cfg.iters {
+            let mean = (window / window_n as f64) as f32;
+            progress.loss_curve.push((step, mean));
+            pb.set_message(format!("loss {mean:.4} | {rate:.1} samples/s | lr {:.2e}", trainer.learning_rate()));
+            (window, window_n) = (0.0, 0);
+        }
+        if step - last_save >= a.checkpoint_every || step == cfg.iters {
+            progress.steps = step;
+            progress.samples_per_second = rate;
+            progress.finished = step == cfg.iters;
+            let total = progress.train_seconds + secs;
+            save_checkpoint(&a.out, &trainer, &Progress { train_seconds: total, ..progress.clone() })?;
+            last_save = step;
+        }
+    }
+    pb.finish_and_clear();
+    progress.train_seconds += session.elapsed().as_secs_f64();
+    progress.steps = trainer.steps_done();
+    progress.finished = true;
+    save_checkpoint(&a.out, &trainer, &progress)?;
+    ui.result(&progress, || {
+        let last = progress.loss_curve.last().map_or(f32::NAN, |l| l.1);
+        println!(
+            "trained {} steps ({} samples of {} episodes, {} parameters) in {:.0}s: final loss {last:.4}, \
+             {:.1} samples/s; model in {}",
+            progress.steps,
+            progress.samples,
+            progress.episodes,
+            progress.parameters,
+            progress.train_seconds,
+            progress.samples_per_second,
+            a.out.display()
+        );
+    })
+}
+
+/// The run config the flags ask for.
+fn requested_config(a: &TrainArgs, tasks: &[usize]) -> anyhow::Result<RunConfig> {
+    let model = match &a.init {
+        Some(path) => load_model(path)?.config().clone(),
+        None => WamConfig::preset(&a.preset).map_err(|e| BadInput(e.to_string()))?,
+    };
+    let warmup = a.warmup.unwrap_or((a.iters / 20).max(1)).min(a.iters);
+    let optim = TrainConfig { lr: a.lr, warmup_steps: warmup, total_steps: a.iters, ..TrainConfig::default() };
+    Ok(RunConfig {
+        suite: a.suite.name().to_string(),
+        tasks: tasks.to_vec(),
+        data: a.data.clone(),
+        iters: a.iters,
+        batch: a.batch,
+        seed: a.seed,
+        optim,
+        augment: AugmentConfig { copies: a.aug_copies, ..AugmentConfig::default() },
+        init: a.init.clone(),
+        tokenizer: a.init.is_none().then(|| a.tokenizer.clone()),
+        model,
+    })
+}
+
+/// A fresh model (tokenizer from its file, stats from the episodes) or the `--init` checkpoint.
+fn build_model(cfg: &RunConfig, episodes: &[&Episode], device: &Device) -> anyhow::Result<CandleWam> {
+    if let Some(init) = &cfg.init {
+        return load_model(init);
+    }
+    let path = cfg.tokenizer.as_deref().unwrap_or(Path::new("models/tokenizer.safetensors"));
+    let bytes = std::fs::read(path).map_err(|e| {
+        BadInput(format!("cannot read tokenizer {} ({e}); run `regen train-tokenizer` first", path.display()))
+    })?;
+    let tok = tokenizer_from_bytes(&bytes, &cfg.model).map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
+    let mut model_cfg = cfg.model.clone();
+    model_cfg.seed = cfg.seed;
+    let stats = NormStats::from_episodes(episodes)?;
+    Ok(CandleWam::with_tokenizer_tensors(model_cfg, tok, stats, device)?)
+}
+
+/// The newest complete checkpoint folder of the run in `out`, if any.
+fn latest_checkpoint(out: &Path) -> anyhow::Result<Option<PathBuf>> {
+    let pointer = out.join("checkpoints").join("latest");
+    if !pointer.exists() {
+        return Ok(None);
+    }
+    let name = std::fs::read_to_string(&pointer)?;
+    let dir = out.join("checkpoints").join(name.trim());
+    if !dir.is_dir() {
+        return Err(BadInput(format!("{} names a missing checkpoint `{}`", pointer.display(), name.trim())).into());
+    }
+    Ok(Some(dir))
+}
+
+/// Writes the checkpoint of the current step (model, optimiser state, progress), points
+/// `checkpoints/latest` at it, removes older checkpoints, and refreshes the run's `model.*` and
+/// `progress.json`.
+fn save_checkpoint(out: &Path, trainer: &Trainer, progress: &Progress) -> anyhow::Result<()> {
+    let root = out.join("checkpoints");
+    let name = format!("step-{:06}", trainer.steps_done());
+    let dir = root.join(&name);
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    save_model(trainer.model(), &dir, "model")?;
+    let state: BTreeMap<String, Tensor> = trainer.optimizer_state()?.into_iter().collect();
+    write_atomic(&dir.join("optim.safetensors"), &safetensors::serialize(&state, None)?)?;
+    let progress_json = serde_json::to_string_pretty(progress)?;
+    write_atomic(&dir.join("progress.json"), progress_json.as_bytes())?;
+    write_atomic(&root.join("latest"), name.as_bytes())?;
+    for entry in std::fs::read_dir(&root)? {
+        let path = entry?.path();
+        if path.is_dir() && path.file_name().is_some_and(|n| *n != *name) {
+            std::fs::remove_dir_all(&path).with_context(|| format!("cannot remove {}", path.display()))?;
+        }
+    }
+    save_model(trainer.model(), out, "model")?;
+    write_atomic(&out.join("progress.json"), progress_json.as_bytes())
+}

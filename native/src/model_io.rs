@@ -1,0 +1,115 @@
+//! Where models and datasets live on disk.
+//!
+//! A *model* is a pair of files: `NAME.safetensors` (weights) and `NAME.json` (its
+//! [`regen_core::wam::CheckpointConfig`]). `--model` accepts either file of the pair, their common
+//! stem, or a directory holding `model.safetensors` + `model.json` (a training run's folder).
+//! A *dataset* is a folder of episode MCAP files (searched recursively), as `regen sim demos` writes.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use regen_core::data::{Episode, read_episode};
+use regen_core::wam::CandleWam;
+
+use crate::errors::BadInput;
+use crate::files::AtomicFile;
+
+/// File stem of the model inside a run folder.
+pub const RUN_MODEL: &str = "model";
+
+/// The (weights, config) paths a `--model` argument names.
+pub fn model_paths(arg: &Path) -> (PathBuf, PathBuf) {
+    let stem = if arg.is_dir() {
+        arg.join(RUN_MODEL)
+    } else {
+        match arg.extension().and_then(|e| e.to_str()) {
+            Some("safetensors" | "json") => arg.with_extension(""),
+            _ => arg.to_path_buf(),
+        }
+    };
+    (stem.with_extension("safetensors"), stem.with_extension("json"))
+}
+
+/// Loads the model `arg` names (see the module docs); a missing or foreign file is a [`BadInput`].
+pub fn load_model(arg: &Path) -> anyhow::Result<CandleWam> {
+    let (weights, config) = model_paths(arg);
+    let bytes = std::fs::read(&weights)
+        .map_err(|e| BadInput(format!("cannot read model weights {}: {e}", weights.display())))?;
+    let json = std::fs::read_to_string(&config)
+        .map_err(|e| BadInput(format!("cannot read model config {}: {e}", config.display())))?;
+    CandleWam::from_bytes(&bytes, &json).map_err(|e| BadInput(format!("{}: {e}", weights.display())).into())
+}
+
+/// Writes `model` as `dir/<stem>.safetensors` + `dir/<stem>.json`, each atomically.
+pub fn save_model(model: &CandleWam, dir: &Path, stem: &str) -> anyhow::Result<()> {
+    write_atomic(&dir.join(format!("{stem}.safetensors")), &model.to_bytes()?)?;
+    write_atomic(&dir.join(format!("{stem}.json")), model.config_json()?.as_bytes())
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut f = AtomicFile::create(path)?;
+    f.writer().write_all(bytes).with_context(|| format!("cannot write {}", path.display()))?;
+    f.commit()
+}
+
+/// Every `.mcap` file under `dir` (recursively), sorted by path.
+pub fn mcap_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    if !dir.is_dir() {
+        return Err(BadInput(format!("data folder {} does not exist", dir.display())).into());
+    }
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).with_context(|| format!("cannot list {}", d.display()))? {
+            let path = entry?.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if path.extension().is_some_and(|e| e == "mcap") {
+                out.push(path);
+            }
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+/// The successful episodes under `dir` of `suite` whose task is in `tasks`, sorted by path. A file
+/// that does not read back is a [`BadInput`] naming it.
+pub fn load_episodes(dir: &Path, suite: &str, tasks: &[usize]) -> anyhow::Result<Vec<Episode>> {
+    let mut out = Vec::new();
+    for path in mcap_files(dir)? {
+        let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        let ep = read_episode(&bytes).map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
+        if ep.meta.suite == suite && tasks.contains(&ep.meta.task) && ep.meta.success {
+            out.push(ep);
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn model_arguments_resolve_to_the_pair() {
+        let expect = (PathBuf::from("m/x.safetensors"), PathBuf::from("m/x.json"));
+        assert_eq!(model_paths(Path::new("m/x.safetensors")), expect);
+        assert_eq!(model_paths(Path::new("m/x.json")), expect);
+        assert_eq!(model_paths(Path::new("m/x")), expect);
+        let dir = tempfile::tempdir().unwrap();
+        let (w, c) = model_paths(dir.path());
+        assert_eq!(w, dir.path().join("model.safetensors"));
+        assert_eq!(c, dir.path().join("model.json"));
+    }
+
+    #[test]
+    fn missing_data_and_models_are_bad_input() {
+        let e = load_episodes(Path::new("/nonexistent/regen"), "goal", &[0]).unwrap_err();
+        assert!(e.downcast_ref::<BadInput>().is_some(), "{e}");
+        let e = load_model(Path::new("/nonexistent/regen/model")).unwrap_err();
+        assert!(e.to_string().contains("cannot read model weights"), "{e}");
+    }
+}

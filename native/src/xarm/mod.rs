@@ -1,0 +1,25 @@
+//! The xArm7 bridge (DESIGN.md §8): the UFACTORY private TCP protocol codec, our client, and a
+//! simulated controller that the official Python SDK can drive (reference
+//! `shared/reference/xarm-protocol.md`).
+//!
+//! - [`codec`]: frames, registers, typed commands and replies, gripper Modbus-RTU, report frames.
+//! - [`client`]: [`XarmClient`](client::XarmClient), control + report sockets, typed calls.
+//! - [`controller`]: [`SimController`](controller::SimController), the simulated controller whose
+//!   arm is the core simulator's xArm7 kinematics.
+//! - [`error`]: [`XarmError`](error::XarmError) and the controller's typed codes.
+//! - [`pose`]: wire poses (mm, roll/pitch/yaw) ↔ [`regen_core::sim::Pose`].
+//!
+//! This is a library module inside the CLI crate; the `regen xarm` commands use part of it and
+//! the policy loop (the second half of the bridge) will use the rest, hence the `dead_code`
+//! allowance below.
+
+#![allow(dead_code)]
+
+pub mod client;
+pub mod codec;
+pub mod controller;
+pub mod error;
+pub mod pose;
+
+#[cfg(test)]
+mod tests;

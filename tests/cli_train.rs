@@ -1,0 +1,160 @@
+//! End-to-end tests of `regen train-tokenizer` and `regen train` (tiny preset): a run writes its
+//! checkpoints, a run killed with SIGKILL and resumed reaches exactly the same weights as an
+//! uninterrupted one, `--init` fine-tunes a checkpoint, and bad input fails with one line.
+
+mod common;
+
+use std::fs;
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use common::{assert_fails, command, json_ok};
+
+/// A tiny tokenizer and two 32 px goal demos in `dir`; returns (tokenizer stem, data dir).
+fn fixtures(dir: &Path) -> (String, String) {
+    let tok = dir.join("tok").to_str().unwrap().to_string();
+    let data = dir.join("demos").to_str().unwrap().to_string();
+    let t = json_ok(&[
+        "--json",
+        "train-tokenizer",
+        "--preset",
+        "tiny",
+        "--scenes",
+        "16",
+        "--heldout",
+        "4",
+        "--iters",
+        "20",
+        "--out",
+        &tok,
+    ]);
+    assert!(t["report"]["heldout_psnr"].as_f64().unwrap() > 5.0, "{t}");
+    json_ok(&[
+        "--json", "sim", "demos", "--suite", "goal", "--tasks", "0", "--episodes", "2", "--res", "32", "--out",
+        &data,
+    ]);
+    (format!("{tok}.safetensors"), data)
+}
+
+fn train_args<'a>(tok: &'a str, data: &'a str, out: &'a str, iters: &'a str) -> Vec<&'a str> {
+    vec![
+        "--json",
+        "train",
+        "--preset",
+        "tiny",
+        "--suite",
+        "goal",
+        "--tasks",
+        "0",
+        "--data",
+        data,
+        "--tokenizer",
+        tok,
+        "--out",
+        out,
+        "--iters",
+        iters,
+        "--batch",
+        "4",
+        "--checkpoint-every",
+        "5",
+        "--aug-copies",
+        "1",
+    ]
+}
+
+#[test]
+fn train_resume_after_kill_is_exact_and_init_fine_tunes() {
+    let dir = tempfile::tempdir().unwrap();
+    let (tok, data) = fixtures(dir.path());
+    let a = dir.path().join("a");
+    let b = dir.path().join("b");
+    let (a_s, b_s) = (a.to_str().unwrap(), b.to_str().unwrap());
+    let iters = "80";
+
+    let done = json_ok(&train_args(&tok, &data, a_s, iters));
+    assert_eq!(done["steps"], 80);
+    assert!(done["finished"].as_bool().unwrap());
+    let curve = done["loss_curve"].as_array().unwrap();
+    let first = curve.first().unwrap()[1].as_f64().unwrap();
+    let last = curve.last().unwrap()[1].as_f64().unwrap();
+    assert!(last < first, "loss did not fall: {first} -> {last}");
+    for f in ["model.safetensors", "model.json", "run.json", "progress.json", "checkpoints/latest"] {
+        assert!(a.join(f).exists(), "{f} missing");
+    }
+
+    // Kill -9 as soon as the first checkpoint is complete, then resume.
+    let mut child = command(&train_args(&tok, &data, b_s, iters)).spawn().unwrap();
+    let t0 = Instant::now();
+    while !b.join("checkpoints/latest").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(120), "no checkpoint appeared");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let killed_at = fs::read_to_string(b.join("checkpoints/latest")).unwrap();
+    assert_ne!(killed_at.trim(), "step-000080", "the run finished before it was killed");
+    // Resuming with other settings is refused; with the same ones it continues.
+    let mut other = train_args(&tok, &data, b_s, "81");
+    other.push("--resume");
+    assert_fails(&other, 2);
+    let mut resume = train_args(&tok, &data, b_s, iters);
+    resume.push("--resume");
+    json_ok(&resume);
+    assert_eq!(
+        fs::read(a.join("model.safetensors")).unwrap(),
+        fs::read(b.join("model.safetensors")).unwrap(),
+        "resumed run (killed at {killed_at}) differs from the uninterrupted one"
+    );
+    // A new run in a used folder is refused.
+    assert_fails(&train_args(&tok, &data, a_s, iters), 2);
+
+    // Fine-tune from the checkpoint: its config and stats are kept.
+    let c = dir.path().join("c");
+    let ft = json_ok(&[
+        "--json",
+        "train",
+        "--suite",
+        "goal",
+        "--tasks",
+        "0",
+        "--data",
+        &data,
+        "--init",
+        a_s,
+        "--out",
+        c.to_str().unwrap(),
+        "--iters",
+        "5",
+        "--batch",
+        "4",
+    ]);
+    assert_eq!(ft["steps"], 5);
+    let ja: serde_json::Value = serde_json::from_str(&fs::read_to_string(a.join("model.json")).unwrap()).unwrap();
+    let jc: serde_json::Value = serde_json::from_str(&fs::read_to_string(c.join("model.json")).unwrap()).unwrap();
+    assert_eq!(ja["stats"], jc["stats"]);
+    assert_eq!(ja["wam"]["preset"], "tiny");
+    assert_eq!(jc["wam"]["preset"], "tiny");
+}
+
+#[test]
+fn train_bad_input_is_one_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let out = out.to_str().unwrap();
+    let missing = dir.path().join("nothing");
+    let missing = missing.to_str().unwrap();
+    // Missing data folder, unknown preset, missing tokenizer, missing init checkpoint.
+    assert_fails(&["train", "--suite", "goal", "--data", missing, "--out", out], 2);
+    let data = dir.path().join("empty");
+    fs::create_dir_all(&data).unwrap();
+    let data = data.to_str().unwrap();
+    assert_fails(&["train", "--suite", "goal", "--data", data, "--out", out, "--preset", "huge"], 2);
+    assert_fails(&["train", "--suite", "goal", "--data", data, "--out", out, "--init", missing], 2);
+    assert_fails(&["train", "--suite", "goal", "--tasks", "12", "--data", data, "--out", out], 2);
+    let out2 = dir.path().join("run2");
+    assert_fails(
+        &["train", "--suite", "goal", "--data", data, "--out", out2.to_str().unwrap(), "--tokenizer", missing],
+        2,
+    );
+}
