@@ -8,6 +8,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use candle_core::Device;
 use regen_core::data::{Episode, read_episode};
 use regen_core::wam::CandleWam;
 
@@ -30,14 +31,37 @@ pub fn model_paths(arg: &Path) -> (PathBuf, PathBuf) {
     (stem.with_extension("safetensors"), stem.with_extension("json"))
 }
 
-/// Loads the model `arg` names (see the module docs); a missing or foreign file is a [`BadInput`].
+/// The compute device `cpu` or `cuda` (`cuda[:N]`; needs a build with the `cuda` feature).
+pub fn parse_device(s: &str) -> Result<Device, String> {
+    match s {
+        "cpu" => Ok(Device::Cpu),
+        _ => {
+            let ordinal = match s.strip_prefix("cuda") {
+                Some("") => 0,
+                Some(rest) => rest.strip_prefix(':').and_then(|n| n.parse().ok()).ok_or("bad CUDA ordinal")?,
+                None => return Err(format!("unknown device `{s}` (cpu or cuda[:N])")),
+            };
+            Device::new_cuda(ordinal)
+                .map_err(|e| format!("{s}: {}", e.to_string().lines().next().unwrap_or("unavailable")))
+        }
+    }
+}
+
+/// Loads the model `arg` names (see the module docs) on the CPU; a missing or foreign file is a
+/// [`BadInput`].
 pub fn load_model(arg: &Path) -> anyhow::Result<CandleWam> {
+    load_model_on(arg, &Device::Cpu)
+}
+
+/// [`load_model`] onto `device`.
+pub fn load_model_on(arg: &Path, device: &Device) -> anyhow::Result<CandleWam> {
     let (weights, config) = model_paths(arg);
     let bytes = std::fs::read(&weights)
         .map_err(|e| BadInput(format!("cannot read model weights {}: {e}", weights.display())))?;
     let json = std::fs::read_to_string(&config)
         .map_err(|e| BadInput(format!("cannot read model config {}: {e}", config.display())))?;
-    CandleWam::from_bytes(&bytes, &json).map_err(|e| BadInput(format!("{}: {e}", weights.display())).into())
+    CandleWam::from_bytes_on(&bytes, &json, device)
+        .map_err(|e| BadInput(format!("{}: {e}", weights.display())).into())
 }
 
 /// Writes `model` as `dir/<stem>.safetensors` + `dir/<stem>.json`, each atomically.
@@ -103,6 +127,16 @@ mod tests {
         let (w, c) = model_paths(dir.path());
         assert_eq!(w, dir.path().join("model.safetensors"));
         assert_eq!(c, dir.path().join("model.json"));
+    }
+
+    #[test]
+    fn devices_parse() {
+        assert!(matches!(parse_device("cpu"), Ok(Device::Cpu)));
+        assert!(parse_device("tpu").unwrap_err().contains("unknown device"));
+        // Without the `cuda` feature (or a GPU) asking for CUDA is a clear error, not a panic.
+        if !candle_core::utils::cuda_is_available() {
+            assert!(parse_device("cuda").is_err());
+        }
     }
 
     #[test]

@@ -27,7 +27,7 @@ use super::sim::SplitArg;
 use crate::args::{TaskList, parse_noise, parse_positive, parse_suite};
 use crate::errors::BadInput;
 use crate::files::ensure_writable_dir;
-use crate::model_io::{load_episodes, load_model, write_atomic};
+use crate::model_io::{load_episodes, load_model_on, parse_device, write_atomic};
 use crate::ui::Ui;
 
 /// `regen eval`.
@@ -39,6 +39,9 @@ pub struct EvalArgs {
     /// Suite: object, goal, spatial or kitchen.
     #[arg(long, value_parser = parse_suite)]
     suite: Suite,
+    /// Compute device of the model: `cpu`, or `cuda[:N]` with a `cuda` build.
+    #[arg(long, default_value = "cpu", value_parser = parse_device)]
+    device: candle_core::Device,
     /// Tasks: `all`, a range `0-5`, a list `0,3,5` or a mix `0-3,7`.
     #[arg(long, default_value = "all")]
     tasks: TaskList,
@@ -120,7 +123,7 @@ struct ImagineSummary {
 /// Runs `regen eval`.
 pub fn run(a: EvalArgs, ui: &Ui) -> anyhow::Result<()> {
     let tasks = a.tasks.resolve(a.suite)?;
-    let model = load_model(&a.model)?;
+    let model = load_model_on(&a.model, &a.device)?;
     let predict = PredictOptions { steps: a.steps, seed: a.seed, temperature: a.temperature };
     match &a.data {
         Some(data) if a.imagine => run_imagine(&a, ui, &model, &tasks, data, predict),

@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::args::{TaskList, parse_positive, parse_suite};
 use crate::errors::BadInput;
-use crate::model_io::{load_episodes, load_model, save_model, write_atomic};
+use crate::model_io::{load_episodes, load_model, load_model_on, parse_device, save_model, write_atomic};
 use crate::ui::Ui;
 
 /// `regen train`.
@@ -78,6 +78,10 @@ pub struct TrainArgs {
     /// Write a checkpoint every this many steps (and at the end).
     #[arg(long, default_value_t = 250, value_parser = parse_positive)]
     checkpoint_every: usize,
+    /// Compute device: `cpu`, or `cuda[:N]` with a build that has the `cuda` feature (the `base` preset
+    /// is meant for a GPU).
+    #[arg(long, default_value = "cpu", value_parser = parse_device)]
+    device: Device,
     /// Continue the run in `--out` from its last checkpoint.
     #[arg(long)]
     resume: bool,
@@ -175,12 +179,12 @@ pub fn run(a: TrainArgs, ui: &Ui) -> anyhow::Result<()> {
         .into());
     }
     let refs: Vec<&Episode> = episodes.iter().collect();
-    let device = Device::Cpu;
+    let device = a.device.clone();
     let mut model = build_model(&cfg, &refs, &device)?;
     let mut progress = Progress::default();
     let optim_state = match latest_checkpoint(&a.out)? {
         Some(dir) if resumed => {
-            model = load_model(&dir)?;
+            model = load_model_on(&dir, &device)?;
             progress = serde_json::from_str(&std::fs::read_to_string(dir.join("progress.json"))?)?;
             ui.notice(None, &format!("resuming {} at step {}", a.out.display(), progress.steps));
             Some(candle_core::safetensors::load(dir.join("optim.safetensors"), &device)?)
@@ -300,7 +304,7 @@ fn requested_config(a: &TrainArgs, tasks: &[usize]) -> anyhow::Result<RunConfig>
 /// A fresh model (tokenizer from its file, stats from the episodes) or the `--init` checkpoint.
 fn build_model(cfg: &RunConfig, episodes: &[&Episode], device: &Device) -> anyhow::Result<CandleWam> {
     if let Some(init) = &cfg.init {
-        return load_model(init);
+        return load_model_on(init, device);
     }
     let path = cfg.tokenizer.as_deref().unwrap_or(Path::new("models/tokenizer.safetensors"));
     let bytes = std::fs::read(path).map_err(|e| {
