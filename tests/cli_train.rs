@@ -30,7 +30,18 @@ fn fixtures(dir: &Path) -> (String, String) {
     ]);
     assert!(t["report"]["heldout_psnr"].as_f64().unwrap() > 5.0, "{t}");
     json_ok(&[
-        "--json", "sim", "demos", "--suite", "goal", "--tasks", "0", "--episodes", "2", "--res", "32", "--out",
+        "--json",
+        "sim",
+        "demos",
+        "--suite",
+        "goal",
+        "--tasks",
+        "0",
+        "--episodes",
+        "2",
+        "--res",
+        "32",
+        "--out",
         &data,
     ]);
     (format!("{tok}.safetensors"), data)
@@ -130,8 +141,10 @@ fn train_resume_after_kill_is_exact_and_init_fine_tunes() {
         "4",
     ]);
     assert_eq!(ft["steps"], 5);
-    let ja: serde_json::Value = serde_json::from_str(&fs::read_to_string(a.join("model.json")).unwrap()).unwrap();
-    let jc: serde_json::Value = serde_json::from_str(&fs::read_to_string(c.join("model.json")).unwrap()).unwrap();
+    let ja: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(a.join("model.json")).unwrap()).unwrap();
+    let jc: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(c.join("model.json")).unwrap()).unwrap();
     assert_eq!(ja["stats"], jc["stats"]);
     assert_eq!(ja["wam"]["preset"], "tiny");
     assert_eq!(jc["wam"]["preset"], "tiny");
@@ -154,7 +167,17 @@ fn train_bad_input_is_one_line() {
     assert_fails(&["train", "--suite", "goal", "--tasks", "12", "--data", data, "--out", out], 2);
     let out2 = dir.path().join("run2");
     assert_fails(
-        &["train", "--suite", "goal", "--data", data, "--out", out2.to_str().unwrap(), "--tokenizer", missing],
+        &[
+            "train",
+            "--suite",
+            "goal",
+            "--data",
+            data,
+            "--out",
+            out2.to_str().unwrap(),
+            "--tokenizer",
+            missing,
+        ],
         2,
     );
 }

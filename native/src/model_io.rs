@@ -38,7 +38,9 @@ pub fn parse_device(s: &str) -> Result<Device, String> {
         _ => {
             let ordinal = match s.strip_prefix("cuda") {
                 Some("") => 0,
-                Some(rest) => rest.strip_prefix(':').and_then(|n| n.parse().ok()).ok_or("bad CUDA ordinal")?,
+                Some(rest) => {
+                    rest.strip_prefix(':').and_then(|n| n.parse().ok()).ok_or("bad CUDA ordinal")?
+                }
                 None => return Err(format!("unknown device `{s}` (cpu or cuda[:N])")),
             };
             Device::new_cuda(ordinal)

@@ -46,7 +46,8 @@ impl AugmentConfig {
         let (b, c, sat) = (jitter(self.brightness), jitter(self.contrast), jitter(self.saturation));
         let (w, h) = (img.width as i64, img.height as i64);
         let n = (w * h) as f32;
-        let mean = if n > 0.0 { img.data.iter().map(|&v| f32::from(v)).sum::<f32>() / (3.0 * n) } else { 0.0 };
+        let mean =
+            if n > 0.0 { img.data.iter().map(|&v| f32::from(v)).sum::<f32>() / (3.0 * n) } else { 0.0 };
         let mut out = Image::new(img.width, img.height);
         for y in 0..h {
             let sy = (y + dy).clamp(0, h - 1);

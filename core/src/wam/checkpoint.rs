@@ -149,8 +149,9 @@ impl CandleWam {
 /// Reads a trained tokenizer's weights (a safetensors file of its variables, as `VarMap::save` or
 /// [`tokenizer_to_bytes`] write them) and checks them against `cfg.tokenizer`.
 pub fn tokenizer_from_bytes(bytes: &[u8], cfg: &WamConfig) -> Result<HashMap<String, Tensor>> {
-    let tok = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)
-        .map_err(|e| Error::Model(format!("bad tokenizer file: {}", e.to_string().lines().next().unwrap_or(""))))?;
+    let tok = candle_core::safetensors::load_buffer(bytes, &Device::Cpu).map_err(|e| {
+        Error::Model(format!("bad tokenizer file: {}", e.to_string().lines().next().unwrap_or("")))
+    })?;
     check_tokenizer_names(cfg, &tok)?;
     Ok(tok)
 }
@@ -158,9 +159,12 @@ pub fn tokenizer_from_bytes(bytes: &[u8], cfg: &WamConfig) -> Result<HashMap<Str
 /// A tokenizer's variables as safetensors bytes (sorted names, deterministic).
 pub fn tokenizer_to_bytes(vars: &VarMap) -> Result<Vec<u8>> {
     let data = vars.data().lock().map_err(|_| Error::Model("variable map lock poisoned".into()))?;
-    let tensors: BTreeMap<String, Tensor> =
-        data.iter().map(|(k, v)| Ok((k.clone(), v.as_tensor().to_device(&Device::Cpu)?))).collect::<Result<_>>()?;
-    safetensors::serialize(tensors.iter(), None).map_err(|e| Error::Model(format!("cannot write tokenizer: {e}")))
+    let tensors: BTreeMap<String, Tensor> = data
+        .iter()
+        .map(|(k, v)| Ok((k.clone(), v.as_tensor().to_device(&Device::Cpu)?)))
+        .collect::<Result<_>>()?;
+    safetensors::serialize(tensors.iter(), None)
+        .map_err(|e| Error::Model(format!("cannot write tokenizer: {e}")))
 }
 
 /// The tokenizer tensors must be exactly those its config builds (names and shapes).

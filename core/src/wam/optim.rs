@@ -94,9 +94,7 @@ impl AdamW {
 
     /// Restores a state written by [`Self::state`] for the same variables.
     pub fn load_state(&mut self, state: &HashMap<String, Tensor>) -> Result<()> {
-        let get = |k: &str| {
-            state.get(k).ok_or_else(|| Error::Model(format!("optimiser state lacks `{k}`")))
-        };
+        let get = |k: &str| state.get(k).ok_or_else(|| Error::Model(format!("optimiser state lacks `{k}`")));
         let step = get("step")?.to_dtype(candle_core::DType::F64)?.to_vec1::<f64>()?;
         let step = *step.first().ok_or_else(|| Error::Model("empty optimiser step".into()))?;
         for s in &mut self.slots {

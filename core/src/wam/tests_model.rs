@@ -297,7 +297,8 @@ fn sample_set_targets_and_sampler() {
     assert_eq!(acts[0][15], stats.normalize_action(&ep.steps[19].action));
     assert_eq!(acts[0][9], acts[0][15]);
     let fut = b.future_latents.get(0).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
-    let frame19 = set.frame_latents().unwrap().get(19).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let frame19 =
+        set.frame_latents().unwrap().get(19).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
     assert_eq!(fut, frame19);
     let fp = b.future_proprio.to_vec2::<f32>().unwrap();
     assert_eq!(fp[1], stats.normalize_proprio(&ep.steps[17].obs.proprio).to_vec());

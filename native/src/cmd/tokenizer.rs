@@ -16,7 +16,9 @@ use regen_core::suites::Suite;
 use regen_core::wam::WamConfig;
 use regen_core::wam::checkpoint::tokenizer_to_bytes;
 use regen_core::wam::scenes::render_random_scenes;
-use regen_core::wam::tokenizer::{ImageTokenizer, TokenizerConfig, TokenizerReport, mean_psnr, train_tokenizer};
+use regen_core::wam::tokenizer::{
+    ImageTokenizer, TokenizerConfig, TokenizerReport, mean_psnr, train_tokenizer,
+};
 use serde::Serialize;
 
 use crate::args::parse_positive;
@@ -75,12 +77,13 @@ pub fn run(a: TokenizerArgs, ui: &Ui) -> anyhow::Result<()> {
     let held = pollster::block_on(render_random_scenes(&mut renderer, &Suite::ALL, a.heldout, a.seed + 2))?;
     let pb = ui.progress(a.iters as u64, "tokenizer");
     let t = Instant::now();
-    let (vars, mut report) = train_tokenizer(&train, &cfg, a.iters, a.batch, a.lr, a.seed, &mut |i, loss| {
-        pb.set_position(i as u64 + 1);
-        if i % 50 == 0 {
-            pb.set_message(format!("loss {loss:.5}"));
-        }
-    })?;
+    let (vars, mut report) =
+        train_tokenizer(&train, &cfg, a.iters, a.batch, a.lr, a.seed, &mut |i, loss| {
+            pb.set_position(i as u64 + 1);
+            if i % 50 == 0 {
+                pb.set_message(format!("loss {loss:.5}"));
+            }
+        })?;
     pb.finish_and_clear();
     let train_seconds = t.elapsed().as_secs_f64();
     let tok = ImageTokenizer::new(cfg.clone(), VarBuilder::from_varmap(&vars, DType::F32, &Device::Cpu))?;

@@ -17,8 +17,8 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use clap::Args;
 use candle_core::{Device, Tensor};
+use clap::Args;
 use regen_core::data::{Episode, NormStats};
 use regen_core::suites::Suite;
 use regen_core::wam::augment::AugmentConfig;
@@ -203,7 +203,10 @@ pub fn run(a: TrainArgs, ui: &Ui) -> anyhow::Result<()> {
         ))
         .into());
     }
-    ui.notice(None, &format!("encoding {} episodes ({} augmented copies)...", refs.len(), cfg.augment.copies));
+    ui.notice(
+        None,
+        &format!("encoding {} episodes ({} augmented copies)...", refs.len(), cfg.augment.copies),
+    );
     let set = SampleSet::build_augmented(
         &refs,
         model.stats(),
@@ -215,7 +218,12 @@ pub fn run(a: TrainArgs, ui: &Ui) -> anyhow::Result<()> {
     )?;
     ui.notice(
         None,
-        &format!("{} samples of {} episodes ready in {:.1}s", set.len(), refs.len(), load_t.elapsed().as_secs_f64()),
+        &format!(
+            "{} samples of {} episodes ready in {:.1}s",
+            set.len(),
+            refs.len(),
+            load_t.elapsed().as_secs_f64()
+        ),
     );
     progress.iters = cfg.iters;
     progress.samples = set.len();
@@ -245,7 +253,10 @@ pub fn run(a: TrainArgs, ui: &Ui) -> anyhow::Result<()> {
         if step % LOG_EVERY == 0 || step == cfg.iters {
             let mean = (window / window_n as f64) as f32;
             progress.loss_curve.push((step, mean));
-            pb.set_message(format!("loss {mean:.4} | {rate:.1} samples/s | lr {:.2e}", trainer.learning_rate()));
+            pb.set_message(format!(
+                "loss {mean:.4} | {rate:.1} samples/s | lr {:.2e}",
+                trainer.learning_rate()
+            ));
             (window, window_n) = (0.0, 0);
         }
         if step - last_save >= a.checkpoint_every || step == cfg.iters {
@@ -285,7 +296,8 @@ fn requested_config(a: &TrainArgs, tasks: &[usize]) -> anyhow::Result<RunConfig>
         None => WamConfig::preset(&a.preset).map_err(|e| BadInput(e.to_string()))?,
     };
     let warmup = a.warmup.unwrap_or((a.iters / 20).max(1)).min(a.iters);
-    let optim = TrainConfig { lr: a.lr, warmup_steps: warmup, total_steps: a.iters, ..TrainConfig::default() };
+    let optim =
+        TrainConfig { lr: a.lr, warmup_steps: warmup, total_steps: a.iters, ..TrainConfig::default() };
     Ok(RunConfig {
         suite: a.suite.name().to_string(),
         tasks: tasks.to_vec(),
@@ -310,7 +322,8 @@ fn build_model(cfg: &RunConfig, episodes: &[&Episode], device: &Device) -> anyho
     let bytes = std::fs::read(path).map_err(|e| {
         BadInput(format!("cannot read tokenizer {} ({e}); run `regen train-tokenizer` first", path.display()))
     })?;
-    let tok = tokenizer_from_bytes(&bytes, &cfg.model).map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
+    let tok =
+        tokenizer_from_bytes(&bytes, &cfg.model).map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
     let mut model_cfg = cfg.model.clone();
     model_cfg.seed = cfg.seed;
     let stats = NormStats::from_episodes(episodes)?;
@@ -326,7 +339,9 @@ fn latest_checkpoint(out: &Path) -> anyhow::Result<Option<PathBuf>> {
     let name = std::fs::read_to_string(&pointer)?;
     let dir = out.join("checkpoints").join(name.trim());
     if !dir.is_dir() {
-        return Err(BadInput(format!("{} names a missing checkpoint `{}`", pointer.display(), name.trim())).into());
+        return Err(
+            BadInput(format!("{} names a missing checkpoint `{}`", pointer.display(), name.trim())).into()
+        );
     }
     Ok(Some(dir))
 }

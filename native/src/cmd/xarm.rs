@@ -1,4 +1,5 @@
-//! `regen xarm ...`: the xArm7 bridge tools — a simulated controller and a probe of a controller.
+//! `regen xarm ...`: the xArm7 bridge tools — a simulated controller, a probe of a controller,
+//! the policy loop (`run`) and the expert recorder (`record`).
 
 use std::io::Write;
 use std::net::IpAddr;
@@ -21,6 +22,10 @@ pub enum XarmCommand {
     SimController(SimControllerArgs),
     /// Connect to a controller with our client; print version, SN, state, mode, joints and pose.
     Probe(ProbeArgs),
+    /// Drive the arm with a world action model at 15 Hz (safety limits, watchdog, stop on fault).
+    Run(RunArgs),
+    /// Record 15 Hz kitchen episodes (demo MCAP schema) with the scripted expert driving the arm.
+    Record(RecordArgs),
 }
 
 /// `regen xarm sim-controller` flags.
@@ -65,6 +70,8 @@ pub fn run(cmd: XarmCommand, ui: &Ui) -> anyhow::Result<()> {
     match cmd {
         XarmCommand::SimController(a) => sim_controller(&a, ui),
         XarmCommand::Probe(a) => probe(&a, ui),
+        XarmCommand::Run(a) => run_policy(&a, ui),
+        XarmCommand::Record(a) => record(&a, ui),
     }
 }
 
@@ -267,6 +274,363 @@ fn probe(a: &ProbeArgs, ui: &Ui) -> anyhow::Result<()> {
         );
         ui.line(None, &format!("reports    {:?} frames (real, normal)", s.report.frames));
     })
+}
+
+/// Where `regen xarm run` gets its images.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum CameraKind {
+    /// Render a local kitchen scene whose arm mirrors the controller (objects simulated locally).
+    Sim,
+    /// Uniform grey images (a dry run of the loop; the model acts blind).
+    Blank,
+}
+
+/// `regen xarm run` flags.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Model: a folder with model.safetensors + model.json, or the .safetensors file.
+    #[arg(long)]
+    model: std::path::PathBuf,
+    /// Instruction (with `--cameras sim`, one of the kitchen suite's tasks).
+    #[arg(long)]
+    task: String,
+    /// The controller: HOST or HOST:PORT (control port 502 by default).
+    #[arg(long)]
+    robot: String,
+    /// Report ports of the normal, rich and real streams (the loop reads normal and real).
+    #[arg(long, value_delimiter = ',', default_value = "30001,30002,30003")]
+    report_ports: Vec<u16>,
+    /// Camera source.
+    #[arg(long, value_enum, default_value_t = CameraKind::Sim)]
+    cameras: CameraKind,
+    /// Control rate, Hz.
+    #[arg(long, default_value_t = 15.0)]
+    hz: f32,
+    /// Servo commands per control tick.
+    #[arg(long, default_value_t = 7)]
+    substeps: usize,
+    /// Control ticks before the run ends.
+    #[arg(long, default_value_t = 300)]
+    max_steps: usize,
+    /// Denoising steps of the model.
+    #[arg(long, default_value_t = 5)]
+    steps: usize,
+    /// Seed of the model's noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Test-split init state of the local scene (`--cameras sim`).
+    #[arg(long, default_value_t = 0)]
+    init: usize,
+    /// Do not move the arm to the local scene's start joints first (`--cameras sim`).
+    #[arg(long)]
+    no_move_to_start: bool,
+    /// Workspace box, mm: xmin,ymin,zmin,xmax,ymax,zmax (base frame).
+    #[arg(long, value_delimiter = ',', default_value = "150,-450,20,700,450,600")]
+    workspace: Vec<f32>,
+    /// Largest TCP speed, mm/s.
+    #[arg(long, default_value_t = 250.0)]
+    max_speed: f32,
+    /// Largest TCP angular speed, rad/s.
+    #[arg(long, default_value_t = 1.0)]
+    max_ang_speed: f32,
+    /// Log safety violations and holds on stderr.
+    #[arg(long)]
+    verbose: bool,
+}
+
+#[derive(Serialize)]
+struct RunSummary {
+    robot: String,
+    task: String,
+    cameras: String,
+    success: Option<bool>,
+    success_step: Option<usize>,
+    report: crate::xarm::bridge::BridgeReport,
+    config: crate::xarm::bridge::BridgeConfig,
+}
+
+fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
+    use std::cell::RefCell;
+    use std::rc::Rc;
+
+    use regen_core::sim::Action;
+    use regen_core::suites::{Split, Suite, TaskId};
+
+    use crate::xarm::bridge::{self, BlankCameras, BridgeConfig, CameraSource};
+    use crate::xarm::camera::SimCameras;
+    use crate::xarm::safety::SafetyLimits;
+
+    let (host, port) = split_robot(&a.robot)?;
+    let ports = report_ports(&a.report_ports)?;
+    let ws: [f32; 6] = <[f32; 6]>::try_from(a.workspace.as_slice())
+        .map_err(|_| BadInput("--workspace takes six numbers: xmin,ymin,zmin,xmax,ymax,zmax".into()))?;
+    if !(a.hz.is_finite() && a.hz > 0.0 && a.hz <= 100.0) {
+        return Err(BadInput("--hz must be in (0, 100]".into()).into());
+    }
+    if a.substeps == 0 || a.max_steps == 0 {
+        return Err(BadInput("--substeps and --max-steps must be positive".into()).into());
+    }
+    let limits = SafetyLimits {
+        workspace_min: [ws[0], ws[1], ws[2]],
+        workspace_max: [ws[3], ws[4], ws[5]],
+        max_speed_mm_s: a.max_speed,
+        max_ang_speed_rad_s: a.max_ang_speed,
+        ..SafetyLimits::default()
+    };
+    limits.validate().map_err(|e| BadInput(format!("safety limits: {e}")))?;
+    let cfg = BridgeConfig {
+        hz: a.hz,
+        substeps: a.substeps,
+        max_steps: a.max_steps,
+        steps: a.steps,
+        seed: a.seed,
+        limits,
+        verbose: a.verbose,
+        ..BridgeConfig::default()
+    };
+    // The local scene (before connecting: a bad task is bad input, not a robot problem).
+    let world = match a.cameras {
+        CameraKind::Sim => {
+            let suite = Suite::Kitchen;
+            let id = suite.instructions().iter().position(|t| *t == a.task).ok_or_else(|| {
+                BadInput(format!(
+                    "--task {:?} is not a kitchen task (with --cameras sim): {:?}",
+                    a.task,
+                    suite.instructions()
+                ))
+            })?;
+            let task = suite.task(TaskId(id))?;
+            let init = suite.init_state(TaskId(id), Split::Test, a.init)?;
+            let w = Rc::new(RefCell::new(task.build_world(init)));
+            Some((task, w))
+        }
+        CameraKind::Blank => None,
+    };
+    let model = crate::model_io::load_model(&a.model)?;
+    let res = regen_core::wam::WorldActionModel::resolution(&model);
+    let mut cameras: Box<dyn CameraSource> = match &world {
+        Some((_, w)) => Box::new(SimCameras::new(w.clone(), res)?),
+        None => Box::new(BlankCameras),
+    };
+    let ccfg = ClientConfig {
+        control_port: port,
+        reports: vec![(ReportKind::Real, ports[2]), (ReportKind::Normal, ports[0])],
+        ..ClientConfig::default()
+    };
+    let client = XarmClient::connect(&host, ccfg).with_context(|| format!("connecting to {host}:{port}"))?;
+    if let Some((_, w)) = &world
+        && !a.no_move_to_start
+    {
+        // A slow joint move (0.35 rad/s, the SDK's default) to the local scene's start posture.
+        let q = w.borrow().joints();
+        ui.line(None, "moving to the scene's start joints (mode 0, 0.35 rad/s)");
+        move_to(&client, q, cfg.limits.tcp_offset_mm)?;
+    }
+    bridge::prepare(&client, &cfg)?;
+    let stop = ctrl_c_flag();
+    let mut success_step = None;
+    let mut step = 0usize;
+    let pb = ui.progress(a.max_steps as u64, "xarm run");
+    let report = bridge::run(&client, &model, cameras.as_mut(), &a.task, &cfg, stop, |_, action| {
+        pb.inc(1);
+        step += 1;
+        let Some((task, w)) = &world else { return true };
+        if success_step.is_some() {
+            return false;
+        }
+        let mut w = w.borrow_mut();
+        w.step(&Action(*action));
+        if task.success(&w) {
+            success_step = Some(step);
+        }
+        true
+    });
+    pb.finish_and_clear();
+    // Leave the arm stopped (SET_STATE(4)); after a fault the loop has already sent it.
+    let _ = client.set_state(4);
+    client.close();
+    let summary = RunSummary {
+        robot: format!("{host}:{port}"),
+        task: a.task.clone(),
+        cameras: format!("{:?}", a.cameras).to_lowercase(),
+        success: world.as_ref().map(|_| success_step.is_some()),
+        success_step,
+        report,
+        config: cfg,
+    };
+    ui.result(&summary, || {
+        let r = &summary.report;
+        ui.line(None, &format!("stop       {:?}", r.stop));
+        ui.line(
+            None,
+            &format!(
+                "steps      {} ({} held) at {:.2} Hz, {} servo commands",
+                r.steps, r.held, r.loop_hz, r.commands
+            ),
+        );
+        ui.line(
+            None,
+            &format!(
+                "model      {} calls, mean {:.1} ms, max {:.1} ms",
+                r.model_calls, r.model_ms_mean, r.model_ms_max
+            ),
+        );
+        ui.line(None, &format!("send       mean {:.3} ms, max {:.3} ms", r.send_ms_mean, r.send_ms_max));
+        ui.line(None, &format!("safety     {} violations {:?}", r.violations, r.violation_samples));
+        if let Some(s) = summary.success {
+            ui.line(None, &format!("success    {s} (local scene, step {:?})", summary.success_step));
+        }
+    })
+}
+
+/// A slow joint move (mode 0, 0.35 rad/s: the SDK's default speed) to `q`, with the TCP offset
+/// set to `tcp_offset_mm` along the flange z axis first.
+fn move_to(client: &XarmClient, q: [f32; 7], tcp_offset_mm: f32) -> anyhow::Result<()> {
+    use crate::xarm::controller::arm::MODE_POSITION;
+    client.set_tcp_offset([0.0, 0.0, tcp_offset_mm, 0.0, 0.0, 0.0])?;
+    client.bring_up(MODE_POSITION, Duration::from_secs(10))?;
+    client.move_joint(q, 0.35, 8.7)?;
+    client.wait_motion(Duration::from_secs(60))?;
+    Ok(())
+}
+
+/// `regen xarm record` flags.
+#[derive(Debug, Args)]
+pub struct RecordArgs {
+    /// The controller: HOST or HOST:PORT (control port 502 by default).
+    #[arg(long)]
+    robot: String,
+    /// Report ports of the normal, rich and real streams (the loop reads normal and real).
+    #[arg(long, value_delimiter = ',', default_value = "30001,30002,30003")]
+    report_ports: Vec<u16>,
+    /// Instruction: one of the kitchen suite's tasks.
+    #[arg(long)]
+    task: String,
+    /// Output folder (episode_NNNN.mcap files).
+    #[arg(long)]
+    out: std::path::PathBuf,
+    /// Episodes to record (train-split init states from `--init` on).
+    #[arg(long, default_value_t = 1)]
+    episodes: usize,
+    /// First train-split init state.
+    #[arg(long, default_value_t = 0)]
+    init: usize,
+    /// Image side, pixels.
+    #[arg(long, default_value_t = 64)]
+    res: u32,
+    /// Control ticks per episode at most.
+    #[arg(long, default_value_t = 300)]
+    max_steps: usize,
+    /// Expert noise (0 = deterministic).
+    #[arg(long, default_value_t = 0.0)]
+    noise: f32,
+    /// Expert seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Largest TCP speed, mm/s.
+    #[arg(long, default_value_t = 250.0)]
+    max_speed: f32,
+}
+
+#[derive(Serialize)]
+struct RecordedEpisode {
+    file: String,
+    init: usize,
+    steps: usize,
+    success: bool,
+    loop_hz: f64,
+    stop: Option<crate::xarm::bridge::StopReason>,
+    violations: usize,
+}
+
+fn record(a: &RecordArgs, ui: &Ui) -> anyhow::Result<()> {
+    use std::cell::RefCell;
+    use std::rc::Rc;
+
+    use regen_core::suites::{Split, Suite, TaskId};
+
+    use crate::xarm::bridge::{self, BridgeConfig};
+    use crate::xarm::camera::SimCameras;
+    use crate::xarm::record::{ExpertPolicy, record_episode};
+    use crate::xarm::safety::SafetyLimits;
+
+    let (host, port) = split_robot(&a.robot)?;
+    let ports = report_ports(&a.report_ports)?;
+    let suite = Suite::Kitchen;
+    let id = suite.instructions().iter().position(|t| *t == a.task).ok_or_else(|| {
+        BadInput(format!("--task {:?} is not a kitchen task: {:?}", a.task, suite.instructions()))
+    })?;
+    if !(8..=512).contains(&a.res) || a.episodes == 0 || a.max_steps == 0 {
+        return Err(BadInput("--res must be in 8..=512; --episodes and --max-steps positive".into()).into());
+    }
+    if !(a.noise.is_finite() && a.noise >= 0.0) {
+        return Err(BadInput("--noise must be a non-negative number".into()).into());
+    }
+    let limits = SafetyLimits { max_speed_mm_s: a.max_speed, ..SafetyLimits::default() };
+    limits.validate().map_err(|e| BadInput(format!("safety limits: {e}")))?;
+    let cfg = BridgeConfig { max_steps: a.max_steps, limits, ..BridgeConfig::default() };
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let task = suite.task(TaskId(id))?;
+    let ccfg = ClientConfig {
+        control_port: port,
+        reports: vec![(ReportKind::Real, ports[2]), (ReportKind::Normal, ports[0])],
+        ..ClientConfig::default()
+    };
+    let client = XarmClient::connect(&host, ccfg).with_context(|| format!("connecting to {host}:{port}"))?;
+    let stop = ctrl_c_flag();
+    let mut done = Vec::new();
+    for e in 0..a.episodes {
+        let index = a.init + e;
+        let init = suite.init_state(TaskId(id), Split::Train, index)?;
+        let world = Rc::new(RefCell::new(task.build_world(init)));
+        let q = world.borrow().joints();
+        move_to(&client, q, cfg.limits.tcp_offset_mm)?;
+        bridge::prepare(&client, &cfg)?;
+        let mut cameras = SimCameras::new(world.clone(), a.res)?;
+        let expert =
+            ExpertPolicy::new(&task, world.clone(), a.seed.wrapping_add(index as u64), a.noise, a.res);
+        let rec =
+            record_episode(&client, &task, world, Some(index as u64), &mut cameras, &cfg, &expert, stop);
+        let _ = client.set_state(4);
+        let path = a.out.join(format!("episode_{index:04}.mcap"));
+        std::fs::write(&path, regen_core::data::episode_to_bytes(&rec.episode)?)
+            .with_context(|| format!("writing {}", path.display()))?;
+        let r = RecordedEpisode {
+            file: path.display().to_string(),
+            init: index,
+            steps: rec.episode.steps.len(),
+            success: rec.episode.meta.success,
+            loop_hz: rec.report.loop_hz,
+            stop: rec.report.stop.clone(),
+            violations: rec.report.violations,
+        };
+        ui.line(
+            None,
+            &format!(
+                "{}: {} steps, success {}, {:.1} Hz, stop {:?}",
+                r.file, r.steps, r.success, r.loop_hz, r.stop
+            ),
+        );
+        let fault = !matches!(r.stop, Some(crate::xarm::bridge::StopReason::Finished));
+        done.push(r);
+        if fault {
+            break;
+        }
+    }
+    client.close();
+    ui.result(&done, || {})
+}
+
+/// A flag that Ctrl-C (SIGINT/SIGTERM) raises, so the bridge stops the arm (one stop command) before
+/// the process ends. Installed once; if a handler cannot be installed the flag just stays low.
+fn ctrl_c_flag() -> &'static std::sync::atomic::AtomicBool {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    static STOP: AtomicBool = AtomicBool::new(false);
+    static INSTALLED: std::sync::Once = std::sync::Once::new();
+    INSTALLED.call_once(|| {
+        let _ = ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst));
+    });
+    &STOP
 }
 
 #[cfg(test)]

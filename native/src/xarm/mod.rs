@@ -8,6 +8,11 @@
 //!   arm is the core simulator's xArm7 kinematics.
 //! - [`error`]: [`XarmError`](error::XarmError) and the controller's typed codes.
 //! - [`pose`]: wire poses (mm, roll/pitch/yaw) ↔ [`regen_core::sim::Pose`].
+//! - [`safety`]: [`Safety`](safety::Safety), the workspace box, step, speed and joint limits every
+//!   servo command passes.
+//! - [`bridge`]: the policy loop (15 Hz, chunked re-planning, servo interpolation, watchdog).
+//! - [`camera`]: [`SimCameras`](camera::SimCameras), images of a local scene mirroring the arm.
+//! - [`record`]: episodes in the demonstrations' MCAP schema, the scripted expert driving the arm.
 //!
 //! This is a library module inside the CLI crate; the `regen xarm` commands use part of it and
 //! the policy loop (the second half of the bridge) will use the rest, hence the `dead_code`
@@ -15,11 +20,15 @@
 
 #![allow(dead_code)]
 
+pub mod bridge;
+pub mod camera;
 pub mod client;
 pub mod codec;
 pub mod controller;
 pub mod error;
 pub mod pose;
+pub mod record;
+pub mod safety;
 
 #[cfg(test)]
 mod tests;

@@ -1,0 +1,463 @@
+//! The policy loop (DESIGN.md §8): a [`WorldActionModel`] drives an xArm7 controller through our
+//! [`XarmClient`] at the control rate (15 Hz), with the [`Safety`] layer on every command and a
+//! watchdog that holds or stops the arm.
+//!
+//! Each control tick:
+//! 1. the watchdog checks the report stream: a controller error, a stopped state (4) or a
+//!    lost connection stops the run; a report older than `stale_state` holds position;
+//! 2. the [`CameraSource`] gives both camera frames (a frame older than `stale_camera` holds);
+//! 3. when the action chunk is exhausted the model is queried (all `CHUNK` actions run before
+//!    re-planning); a call slower than `policy_deadline` holds for that tick;
+//! 4. the action becomes a TCP target (delta in the base frame, scaled by [`POS_SCALE`] and
+//!    [`ROT_SCALE`]) that is interpolated into `substeps` servo-cartesian commands (mode 1), each
+//!    through [`Safety::clip`], with the watchdog checked before every send;
+//! 5. the gripper is driven open/closed by the sign of the gripper action.
+//!
+//! "Hold" sends nothing: in servo mode the controller keeps the last target. "Stop" sends
+//! SET_STATE(4) (the protocol's stop, which clears the command cache; reference §6, §10) once,
+//! best effort, and ends the run. The `stop` flag (for a caller's Ctrl-C handler) is handled as a
+//! stop; `regen xarm run` installs no signal handler (that needs a dependency), so Ctrl-C there
+//! kills the process and the controller keeps the last servo target.
+//!
+//! Only tested against the simulated controller ([`super::controller`]). On a real arm: keep the
+//! e-stop in reach, shrink the workspace box ([`SafetyLimits`]) to the table in front of the
+//! robot, and start with low speed limits; the limits here are the bridge's own, in addition
+//! to the controller's (its TCP box, speed guards, collision detection).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use regen_core::data::{Image, Observation};
+use regen_core::glam::Vec3;
+use regen_core::sim::action::{POS_SCALE, ROT_SCALE};
+use regen_core::sim::hand::gap_of_units;
+use regen_core::wam::{PredictOptions, WorldActionModel};
+use serde::Serialize;
+
+use super::client::{ArmStatus, XarmClient};
+use super::codec::Command;
+use super::controller::arm::{MODE_SERVO, STATE_STOPPED};
+use super::error::XarmError;
+use super::pose::{pose_from_wire, pose_to_wire};
+use super::safety::{Safety, SafetyLimits, ServoCommand, Violation};
+
+/// Gripper target when the action's gripper component is ≤ 0, units.
+pub const GRIPPER_OPEN: i32 = 850;
+/// Gripper target when the action's gripper component is > 0, units.
+pub const GRIPPER_CLOSED: i32 = 0;
+
+/// Camera frames for one tick.
+#[derive(Clone, Debug)]
+pub struct Frames {
+    /// Front camera.
+    pub agentview: Image,
+    /// Wrist camera.
+    pub wrist: Image,
+    /// When the frames were captured.
+    pub captured: Instant,
+}
+
+/// Where the bridge's images come from. An implementation for real cameras grabs the latest
+/// frame of each camera, resizes it to `resolution`² RGB and stamps it with its capture time.
+pub trait CameraSource {
+    /// Frames for the arm as `status` shows it.
+    fn frames(&mut self, status: &ArmStatus, resolution: u32) -> anyhow::Result<Frames>;
+}
+
+/// Uniform grey frames (for tests and dry runs: the model then acts blind).
+#[derive(Clone, Debug, Default)]
+pub struct BlankCameras;
+
+impl CameraSource for BlankCameras {
+    fn frames(&mut self, _status: &ArmStatus, resolution: u32) -> anyhow::Result<Frames> {
+        let mut img = Image::new(resolution, resolution);
+        img.data.fill(128);
+        Ok(Frames { agentview: img.clone(), wrist: img, captured: Instant::now() })
+    }
+}
+
+/// How the loop runs.
+#[derive(Clone, Debug, Serialize)]
+pub struct BridgeConfig {
+    /// Control (policy) rate, Hz.
+    pub hz: f32,
+    /// Servo commands per control tick (15 Hz × 7 ≈ 105 Hz).
+    pub substeps: usize,
+    /// Control ticks before the run ends.
+    pub max_steps: usize,
+    /// A report older than this holds position, ms.
+    pub stale_state_ms: u64,
+    /// No fresh report for this long stops the run (connection considered lost), ms.
+    pub lost_state_ms: u64,
+    /// A camera frame older than this holds position, ms.
+    pub stale_camera_ms: u64,
+    /// A model call slower than this holds the arm for that tick, ms.
+    pub policy_deadline_ms: u64,
+    /// Denoising steps and seed of the model.
+    pub steps: usize,
+    /// Seed of the model's noise.
+    pub seed: u64,
+    /// Drive the gripper.
+    pub gripper: bool,
+    /// The safety limits.
+    pub limits: SafetyLimits,
+    /// Log violations and holds on stderr.
+    pub verbose: bool,
+}
+
+impl Default for BridgeConfig {
+    fn default() -> Self {
+        BridgeConfig {
+            hz: 15.0,
+            substeps: 7,
+            max_steps: 300,
+            stale_state_ms: 100,
+            lost_state_ms: 1000,
+            stale_camera_ms: 200,
+            policy_deadline_ms: 1000,
+            steps: 5,
+            seed: 0,
+            gripper: true,
+            limits: SafetyLimits::default(),
+            verbose: false,
+        }
+    }
+}
+
+/// Why the run ended.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub enum StopReason {
+    /// `max_steps` ticks done.
+    Finished,
+    /// The stop flag (Ctrl-C) was set.
+    Interrupted,
+    /// The controller reported an error code.
+    ControllerError(u8),
+    /// The controller entered the stopped state (4) without an error.
+    ControllerStopped,
+    /// A request failed or no report arrived for `lost_state_ms`.
+    ConnectionLost(String),
+    /// The model or the cameras failed.
+    Failed(String),
+}
+
+/// What happened during a run.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct BridgeReport {
+    /// Control ticks executed (with or without motion).
+    pub steps: usize,
+    /// Ticks held (stale state, stale camera, late policy).
+    pub held: usize,
+    /// Servo commands sent.
+    pub commands: usize,
+    /// Model calls.
+    pub model_calls: usize,
+    /// Mean and max model call time, ms.
+    pub model_ms_mean: f64,
+    /// Slowest model call, ms.
+    pub model_ms_max: f64,
+    /// Mean servo-command round trip, ms.
+    pub send_ms_mean: f64,
+    /// Slowest servo-command round trip, ms.
+    pub send_ms_max: f64,
+    /// Achieved control rate, Hz.
+    pub loop_hz: f64,
+    /// Safety violations (count) and the first few.
+    pub violations: usize,
+    /// The first violations, as text.
+    pub violation_samples: Vec<String>,
+    /// Why the run ended.
+    pub stop: Option<StopReason>,
+    /// Whether SET_STATE(4) was acknowledged after a fault.
+    pub stop_sent: bool,
+    /// From the moment the loop saw the fault to the stop command's reply, ms.
+    pub stop_ms: Option<f64>,
+}
+
+/// The proprio vector (DESIGN.md §3) of a reported TCP pose (mm, rpy) and gripper units.
+pub fn proprio_of(pose: &[f32; 6], gripper_units: f32) -> [f32; 9] {
+    let p = pose_from_wire(pose);
+    let half = gap_of_units(gripper_units) * 0.5;
+    [p.pos.x, p.pos.y, p.pos.z, p.rot.x, p.rot.y, p.rot.z, p.rot.w, half, -half]
+}
+
+/// The TCP target (wire units) that `action` asks for from `from` (wire units): translation
+/// `a[0..3]·POS_SCALE` m and rotation `a[3..6]·ROT_SCALE` rad (axis-angle), both in the base
+/// frame; components are clamped to [-1, 1] and non-finite ones read as 0.
+pub fn action_target(from: &[f32; 6], action: &[f32; 7]) -> [f32; 6] {
+    let a = regen_core::sim::Action(*action).clamped();
+    let mut p = pose_from_wire(from);
+    p.pos += Vec3::new(a[0], a[1], a[2]) * POS_SCALE;
+    let w = Vec3::new(a[3], a[4], a[5]) * ROT_SCALE;
+    p.rot = (regen_core::glam::Quat::from_scaled_axis(w) * p.rot).normalize();
+    pose_to_wire(&p)
+}
+
+/// Linear position / slerp orientation between two wire poses, `t` in [0, 1].
+fn interpolate(a: &[f32; 6], b: &[f32; 6], t: f32) -> [f32; 6] {
+    let (pa, pb) = (pose_from_wire(a), pose_from_wire(b));
+    let pos = pa.pos.lerp(pb.pos, t);
+    let rot = pa.rot.slerp(pb.rot, t).normalize();
+    pose_to_wire(&regen_core::sim::Pose { pos, rot })
+}
+
+enum Watch {
+    Ok,
+    Hold,
+    Stop(StopReason),
+}
+
+fn watch(status: &ArmStatus, cfg: &BridgeConfig, stop: &AtomicBool) -> Watch {
+    if stop.load(Ordering::Relaxed) {
+        return Watch::Stop(StopReason::Interrupted);
+    }
+    if status.error != 0 {
+        return Watch::Stop(StopReason::ControllerError(status.error));
+    }
+    if status.state == STATE_STOPPED {
+        return Watch::Stop(StopReason::ControllerStopped);
+    }
+    let age = status.updated.map_or(Duration::MAX, |t| t.elapsed());
+    if age > Duration::from_millis(cfg.lost_state_ms) {
+        return Watch::Stop(StopReason::ConnectionLost(format!("no report for {} ms", age.as_millis())));
+    }
+    if age > Duration::from_millis(cfg.stale_state_ms) {
+        return Watch::Hold;
+    }
+    Watch::Ok
+}
+
+#[derive(Default)]
+struct Stats {
+    model: Vec<f64>,
+    send: Vec<f64>,
+}
+
+fn mean_max(v: &[f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (0.0, 0.0);
+    }
+    (v.iter().sum::<f64>() / v.len() as f64, v.iter().copied().fold(0.0, f64::max))
+}
+
+/// Brings the arm up in servo mode (mode 1, state 0), waits for a fresh report and opens the
+/// gripper (best effort: a controller without a gripper still runs the arm).
+pub fn prepare(client: &XarmClient, cfg: &BridgeConfig) -> anyhow::Result<()> {
+    client.set_tcp_offset([0.0, 0.0, cfg.limits.tcp_offset_mm, 0.0, 0.0, 0.0])?;
+    client.bring_up(MODE_SERVO, Duration::from_secs(10))?;
+    client.wait_status(Duration::from_secs(5), |s| s.mode == MODE_SERVO && s.state != STATE_STOPPED)?;
+    if cfg.gripper {
+        let _ = client.gripper_set_mode(0).and_then(|_| client.gripper_enable(true));
+        let _ = client.gripper_set_speed(3000).and_then(|_| client.gripper_set_position(GRIPPER_OPEN));
+    }
+    Ok(())
+}
+
+/// Runs the loop until `max_steps`, a fault, or `stop`. The arm must be prepared ([`prepare`]).
+/// `on_tick` sees every tick's observation and the action about to run (for logging or a local
+/// scene mirror); returning false ends the run (as finished) before the action is sent.
+pub fn run(
+    client: &XarmClient,
+    model: &dyn WorldActionModel,
+    cameras: &mut dyn CameraSource,
+    task: &str,
+    cfg: &BridgeConfig,
+    stop: &AtomicBool,
+    mut on_tick: impl FnMut(&Observation, &[f32; 7]) -> bool,
+) -> BridgeReport {
+    let mut report = BridgeReport::default();
+    let mut stats = Stats::default();
+    let period = Duration::from_secs_f64(1.0 / f64::from(cfg.hz.clamp(0.1, 100.0)));
+    let substeps = cfg.substeps.max(1);
+    let sub_period = period / substeps as u32;
+    let status = client.status();
+    let mut gripper_units = GRIPPER_OPEN as f32;
+    let mut safety = match Safety::new(
+        cfg.limits.clone(),
+        sub_period.as_secs_f32(),
+        status.joints,
+        status.pose,
+        gripper_units,
+    ) {
+        Ok(s) => s,
+        Err(e) => {
+            report.stop = Some(StopReason::Failed(format!("safety: {e}")));
+            return report;
+        }
+    };
+    let res = model.resolution();
+    let opts = PredictOptions { steps: cfg.steps.max(1), seed: cfg.seed, ..PredictOptions::default() };
+    let mut chunk: Vec<[f32; 7]> = Vec::new();
+    let verbose = cfg.verbose;
+    let log_violation = |v: &[Violation], report: &mut BridgeReport| {
+        for x in v {
+            report.violations += 1;
+            if report.violation_samples.len() < 8 {
+                report.violation_samples.push(x.to_string());
+            }
+            if verbose {
+                eprintln!("xarm run: safety: {x}");
+            }
+        }
+    };
+    let started = Instant::now();
+    let mut next_tick = started;
+    let mut reason = StopReason::Finished;
+    let mut fault_seen: Option<Instant> = None;
+    let mut last_send: Option<Instant> = None;
+    'ticks: while report.steps < cfg.max_steps {
+        let status = client.status();
+        match watch(&status, cfg, stop) {
+            Watch::Stop(r) => {
+                fault_seen = Some(Instant::now());
+                reason = r;
+                break;
+            }
+            Watch::Hold => {
+                report.held += 1;
+                report.steps += 1;
+                pace(&mut next_tick, period);
+                continue;
+            }
+            Watch::Ok => {}
+        }
+        let frames = match cameras.frames(&status, res) {
+            Ok(f) => f,
+            Err(e) => {
+                fault_seen = Some(Instant::now());
+                reason = StopReason::Failed(format!("cameras: {e}"));
+                break;
+            }
+        };
+        if frames.captured.elapsed() > Duration::from_millis(cfg.stale_camera_ms) {
+            report.held += 1;
+            report.steps += 1;
+            pace(&mut next_tick, period);
+            continue;
+        }
+        let obs = Observation {
+            agentview: frames.agentview,
+            wrist: frames.wrist,
+            proprio: proprio_of(&status.pose, gripper_units),
+        };
+        if chunk.is_empty() {
+            let t0 = Instant::now();
+            let out = model.predict(std::slice::from_ref(&obs), &[task], &opts);
+            let ms = t0.elapsed().as_secs_f64() * 1e3;
+            stats.model.push(ms);
+            report.model_calls += 1;
+            match out {
+                Ok(mut p) if !p.is_empty() && !p[0].actions.is_empty() => {
+                    let mut acts = std::mem::take(&mut p[0].actions);
+                    acts.reverse();
+                    chunk = acts;
+                }
+                Ok(_) => {
+                    fault_seen = Some(Instant::now());
+                    reason = StopReason::Failed("the model returned no actions".into());
+                    break;
+                }
+                Err(e) => {
+                    fault_seen = Some(Instant::now());
+                    reason = StopReason::Failed(format!("model: {e}"));
+                    break;
+                }
+            }
+            if ms > cfg.policy_deadline_ms as f64 {
+                // The observation is stale by now: hold, and re-plan from a fresh one.
+                if cfg.verbose {
+                    eprintln!("xarm run: policy took {ms:.0} ms > {} ms: holding", cfg.policy_deadline_ms);
+                }
+                chunk.clear();
+                report.held += 1;
+                report.steps += 1;
+                next_tick = Instant::now();
+                continue;
+            }
+        }
+        let Some(action) = chunk.pop() else { continue };
+        if !on_tick(&obs, &action) {
+            report.steps += 1;
+            break;
+        }
+        let from = safety.last().pose;
+        let target = action_target(&from, &action);
+        let want_gripper = if action[6] > 0.0 { GRIPPER_CLOSED } else { GRIPPER_OPEN };
+        // Substeps are timed from now if the tick started late (e.g. after a model call).
+        let tick_start = next_tick.max(Instant::now());
+        for k in 1..=substeps {
+            let status = client.status();
+            match watch(&status, cfg, stop) {
+                Watch::Stop(r) => {
+                    fault_seen = Some(Instant::now());
+                    reason = r;
+                    break 'ticks;
+                }
+                Watch::Hold => break,
+                Watch::Ok => {}
+            }
+            let pose = interpolate(&from, &target, k as f32 / substeps as f32);
+            let (cmd, v) = safety.clip(&ServoCommand { pose, gripper: want_gripper as f32 });
+            log_violation(&v, &mut report);
+            // Never faster than the servo period the safety layer's step limits assume.
+            let earliest = last_send.map(|t: Instant| t + sub_period);
+            if let Some(d) = earliest.and_then(|t| t.checked_duration_since(Instant::now())) {
+                std::thread::sleep(d);
+            }
+            let t0 = Instant::now();
+            last_send = Some(t0);
+            if let Err(e) = client.servo_cartesian(cmd.pose, false) {
+                fault_seen = Some(Instant::now());
+                reason = match e {
+                    XarmError::Controller(c) => StopReason::ControllerError(c.code()),
+                    XarmError::NotReady { .. } => StopReason::ControllerStopped,
+                    XarmError::Rejected { register } => {
+                        StopReason::Failed(format!("the controller rejected register {register}"))
+                    }
+                    e => StopReason::ConnectionLost(e.to_string()),
+                };
+                break 'ticks;
+            }
+            stats.send.push(t0.elapsed().as_secs_f64() * 1e3);
+            report.commands += 1;
+            if k == 1 && cfg.gripper && cmd.gripper != gripper_units {
+                if client.gripper_set_position(cmd.gripper as i32).is_err() && cfg.verbose {
+                    eprintln!("xarm run: gripper command failed");
+                }
+                gripper_units = cmd.gripper;
+            }
+            let due = tick_start + sub_period * k as u32;
+            if let Some(d) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(d);
+            }
+        }
+        report.steps += 1;
+        next_tick = next_tick.max(tick_start);
+        pace(&mut next_tick, period);
+    }
+    let elapsed = started.elapsed().as_secs_f64();
+    if elapsed > 0.0 {
+        report.loop_hz = report.steps as f64 / elapsed;
+    }
+    if reason != StopReason::Finished {
+        let t = fault_seen.unwrap_or_else(Instant::now);
+        report.stop_sent = client.call(&Command::EMERGENCY_STOP).is_ok();
+        report.stop_ms = Some(t.elapsed().as_secs_f64() * 1e3);
+    }
+    (report.model_ms_mean, report.model_ms_max) = mean_max(&stats.model);
+    (report.send_ms_mean, report.send_ms_max) = mean_max(&stats.send);
+    report.stop = Some(reason);
+    report
+}
+
+/// Sleeps until the next tick; if the loop is late it does not try to catch up.
+fn pace(next: &mut Instant, period: Duration) {
+    *next += period;
+    let now = Instant::now();
+    match next.checked_duration_since(now) {
+        Some(d) => std::thread::sleep(d),
+        // More than a tick behind: drop the missed ticks rather than rush to catch up.
+        None if now.duration_since(*next) > period => *next = now,
+        None => {}
+    }
+}
