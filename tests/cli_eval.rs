@@ -5,38 +5,9 @@
 mod common;
 
 use std::fs;
-use std::path::{Path, PathBuf};
 
-use common::{assert_fails, json_ok, regen, stderr, stdout};
-use regen::data::{Image, Source, StatsAccumulator, read_episode};
-use regen::wam::tokenizer::train_tokenizer;
-use regen::wam::{CandleWam, WamConfig};
-
-/// Writes an untrained `tiny` WAM (32x32 images; a tokenizer after one training step) as
-/// `dir/model.safetensors` + `dir/model.json` and returns the stem.
-fn tiny_checkpoint(dir: &Path) -> PathBuf {
-    let cfg = WamConfig::tiny();
-    let res = cfg.tokenizer.res as u32;
-    let images: Vec<Image> = (0..2u8)
-        .map(|k| {
-            let mut img = Image::new(res, res);
-            img.data
-                .iter_mut()
-                .enumerate()
-                .for_each(|(i, p)| *p = (i as u8).wrapping_mul(7).wrapping_add(90 * k));
-            img
-        })
-        .collect();
-    let (vars, _) = train_tokenizer(&images, &cfg.tokenizer, 1, 2, 1e-3, 7, &mut |_, _| {}).unwrap();
-    let device = vars.all_vars()[0].device().clone();
-    let mut stats = StatsAccumulator::new();
-    stats.push(&[-1.0; 7], &[0.2, -0.4, 0.0, -1.0, -1.0, -1.0, -1.0, 0.0, -0.045]);
-    stats.push(&[1.0; 7], &[0.7, 0.4, 0.6, 1.0, 1.0, 1.0, 1.0, 0.045, 0.0]);
-    let model = CandleWam::new(cfg, &vars, stats.finish().unwrap(), &device).unwrap();
-    fs::write(dir.join("model.safetensors"), model.to_bytes().unwrap()).unwrap();
-    fs::write(dir.join("model.json"), model.config_json().unwrap()).unwrap();
-    dir.join("model")
-}
+use common::{assert_fails, json_ok, regen, stderr, stdout, tiny_checkpoint};
+use regen::data::{Source, read_episode};
 
 #[test]
 fn closed_loop_json_report_and_saved_rollouts() {

@@ -7,70 +7,17 @@
 mod common;
 
 use std::fs;
-use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Stdio};
 
-use common::{assert_fails, json_ok};
-use regen::data::{Image, Source, StatsAccumulator, read_episode};
-use regen::wam::tokenizer::train_tokenizer;
-use regen::wam::{CandleWam, WamConfig};
+use common::{Reaped, assert_fails, json_ok, report_ports_arg, start_sim_controller, tiny_checkpoint};
+use regen::data::{Source, read_episode};
+
+/// Starts the simulated controller; returns it with "HOST:PORT" and the `--report-ports` value.
+fn start_controller() -> (Reaped, String, String) {
+    let (child, v) = start_sim_controller();
+    (child, format!("127.0.0.1:{}", v["control_port"]), report_ports_arg(&v))
+}
 
 const TASK: &str = "put the carrot in the bowl";
-
-/// A child process killed and reaped on drop.
-struct Reaped(Child);
-
-impl Drop for Reaped {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// Starts `regen xarm sim-controller` on free ports; returns it with "HOST:PORT" and the
-/// `--report-ports` value.
-fn start_controller() -> (Reaped, String, String) {
-    let child =
-        common::command(&["--json", "xarm", "sim-controller", "--port", "0", "--report-ports", "0,0,0"])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("spawn regen xarm sim-controller");
-    let mut child = Reaped(child);
-    let mut line = String::new();
-    BufReader::new(child.0.stdout.take().expect("stdout")).read_line(&mut line).expect("read the port line");
-    let v: serde_json::Value =
-        serde_json::from_str(&line).unwrap_or_else(|e| panic!("sim-controller printed {line:?}: {e}"));
-    let r = &v["report_ports"];
-    let robot = format!("127.0.0.1:{}", v["control_port"]);
-    (child, robot, format!("{},{},{}", r["normal"], r["rich"], r["real"]))
-}
-
-/// Writes an untrained `tiny` WAM as `dir/model.safetensors` + `dir/model.json`; returns the stem.
-fn tiny_checkpoint(dir: &Path) -> PathBuf {
-    let cfg = WamConfig::tiny();
-    let res = cfg.tokenizer.res as u32;
-    let images: Vec<Image> = (0..2u8)
-        .map(|k| {
-            let mut img = Image::new(res, res);
-            img.data
-                .iter_mut()
-                .enumerate()
-                .for_each(|(i, p)| *p = (i as u8).wrapping_mul(7).wrapping_add(90 * k));
-            img
-        })
-        .collect();
-    let (vars, _) = train_tokenizer(&images, &cfg.tokenizer, 1, 2, 1e-3, 7, &mut |_, _| {}).unwrap();
-    let device = vars.all_vars()[0].device().clone();
-    let mut stats = StatsAccumulator::new();
-    stats.push(&[-1.0; 7], &[0.2, -0.4, 0.0, -1.0, -1.0, -1.0, -1.0, 0.0, -0.045]);
-    stats.push(&[1.0; 7], &[0.7, 0.4, 0.6, 1.0, 1.0, 1.0, 1.0, 0.045, 0.0]);
-    let model = CandleWam::new(cfg, &vars, stats.finish().unwrap(), &device).unwrap();
-    fs::write(dir.join("model.safetensors"), model.to_bytes().unwrap()).unwrap();
-    fs::write(dir.join("model.json"), model.config_json().unwrap()).unwrap();
-    dir.join("model")
-}
 
 #[test]
 fn record_drives_the_sim_controller_and_writes_demo_mcap() {

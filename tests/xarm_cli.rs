@@ -3,44 +3,17 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
 use std::net::TcpListener;
-use std::process::{Child, Stdio};
 
 use regen::sim::kinematics::{READY_JOINTS, flange_pose};
 
-struct Reaped(Child);
-
-impl Drop for Reaped {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn start_controller() -> (Reaped, serde_json::Value) {
-    let child =
-        common::command(&["--json", "xarm", "sim-controller", "--port", "0", "--report-ports", "0,0,0"])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("spawn regen xarm sim-controller");
-    let mut child = Reaped(child);
-    let mut line = String::new();
-    BufReader::new(child.0.stdout.take().expect("stdout")).read_line(&mut line).expect("port line");
-    let v = serde_json::from_str(&line).unwrap_or_else(|e| panic!("sim-controller printed {line:?}: {e}"));
-    (child, v)
-}
-
 fn ports(v: &serde_json::Value) -> (String, String) {
-    let r = &v["report_ports"];
-    let reports = format!("{},{},{}", r["normal"], r["rich"], r["real"]);
-    (v["control_port"].to_string(), reports)
+    (v["control_port"].to_string(), common::report_ports_arg(v))
 }
 
 #[test]
 fn probe_reads_the_simulated_controller() {
-    let (_sim, v) = start_controller();
+    let (_sim, v) = common::start_sim_controller();
     assert_eq!(v["host"], "127.0.0.1");
     let (control, reports) = ports(&v);
     for p in [&v["control_port"], &v["report_ports"]["normal"], &v["report_ports"]["real"]] {

@@ -10,9 +10,11 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader, Read};
+use common::Reaped;
+
+use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use regen::glam::{Mat3, Vec3};
@@ -29,29 +31,9 @@ fn python() -> PathBuf {
     if venv.exists() { venv } else { PathBuf::from("python3") }
 }
 
-/// A child process killed and reaped on drop.
-struct Reaped(Child);
-
-impl Drop for Reaped {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
 /// Starts `regen xarm sim-controller` on free ports; returns it with (control, [normal, rich, real]).
 fn start_controller() -> (Reaped, u16, [u16; 3]) {
-    let child =
-        common::command(&["--json", "xarm", "sim-controller", "--port", "0", "--report-ports", "0,0,0"])
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("spawn regen xarm sim-controller");
-    let mut child = Reaped(child);
-    let mut line = String::new();
-    BufReader::new(child.0.stdout.take().expect("stdout")).read_line(&mut line).expect("read the port line");
-    let v: serde_json::Value =
-        serde_json::from_str(&line).unwrap_or_else(|e| panic!("sim-controller printed {line:?}: {e}"));
+    let (child, v) = common::start_sim_controller();
     let port = |p: &serde_json::Value| p.as_u64().expect("port number") as u16;
     let r = &v["report_ports"];
     (child, port(&v["control_port"]), [port(&r["normal"]), port(&r["rich"]), port(&r["real"])])

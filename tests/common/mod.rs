@@ -10,8 +10,9 @@
 
 #![allow(dead_code)]
 
+use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output, Stdio};
 use std::sync::OnceLock;
 
 /// The `regen` binary, built on first use.
@@ -87,4 +88,64 @@ pub fn assert_fails(args: &[&str], code: i32) -> String {
     assert_eq!(lines.len(), 1, "regen {args:?}: expected one stderr line, got {err:?}");
     assert!(lines[0].starts_with("error: "), "regen {args:?}: {err:?}");
     lines[0].to_string()
+}
+
+/// A child process killed and reaped on drop.
+pub struct Reaped(pub Child);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Starts `regen xarm sim-controller` on free ports; returns it with the JSON line it printed
+/// (`host`, `control_port`, `report_ports.{normal,rich,real}`).
+pub fn start_sim_controller() -> (Reaped, serde_json::Value) {
+    let child = command(&["--json", "xarm", "sim-controller", "--port", "0", "--report-ports", "0,0,0"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("spawn regen xarm sim-controller");
+    let mut child = Reaped(child);
+    let mut line = String::new();
+    BufReader::new(child.0.stdout.take().expect("stdout")).read_line(&mut line).expect("read the port line");
+    let v = serde_json::from_str(&line).unwrap_or_else(|e| panic!("sim-controller printed {line:?}: {e}"));
+    (child, v)
+}
+
+/// The `--report-ports` value (`normal,rich,real`) of a sim-controller port line.
+pub fn report_ports_arg(v: &serde_json::Value) -> String {
+    let r = &v["report_ports"];
+    format!("{},{},{}", r["normal"], r["rich"], r["real"])
+}
+
+/// Writes an untrained `tiny` WAM (32x32 images; a tokenizer after one training step) as
+/// `dir/model.safetensors` + `dir/model.json` and returns the stem.
+pub fn tiny_checkpoint(dir: &Path) -> PathBuf {
+    use regen::data::{Image, StatsAccumulator};
+    use regen::wam::tokenizer::train_tokenizer;
+    use regen::wam::{CandleWam, WamConfig};
+    let cfg = WamConfig::tiny();
+    let res = cfg.tokenizer.res as u32;
+    let images: Vec<Image> = (0..2u8)
+        .map(|k| {
+            let mut img = Image::new(res, res);
+            img.data
+                .iter_mut()
+                .enumerate()
+                .for_each(|(i, p)| *p = (i as u8).wrapping_mul(7).wrapping_add(90 * k));
+            img
+        })
+        .collect();
+    let (vars, _) = train_tokenizer(&images, &cfg.tokenizer, 1, 2, 1e-3, 7, &mut |_, _| {}).unwrap();
+    let device = vars.all_vars()[0].device().clone();
+    let mut stats = StatsAccumulator::new();
+    stats.push(&[-1.0; 7], &[0.2, -0.4, 0.0, -1.0, -1.0, -1.0, -1.0, 0.0, -0.045]);
+    stats.push(&[1.0; 7], &[0.7, 0.4, 0.6, 1.0, 1.0, 1.0, 1.0, 0.045, 0.0]);
+    let model = CandleWam::new(cfg, &vars, stats.finish().unwrap(), &device).unwrap();
+    std::fs::write(dir.join("model.safetensors"), model.to_bytes().unwrap()).unwrap();
+    std::fs::write(dir.join("model.json"), model.config_json().unwrap()).unwrap();
+    dir.join("model")
 }
