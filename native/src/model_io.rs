@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use candle_core::Device;
 use regen_core::data::{Episode, read_episode};
-use regen_core::wam::CandleWam;
+use regen_core::wam::{CandleWam, CheckpointConfig};
 
 use crate::errors::BadInput;
 use crate::files::AtomicFile;
@@ -53,6 +53,16 @@ pub fn parse_device(s: &str) -> Result<Device, String> {
 /// [`BadInput`].
 pub fn load_model(arg: &Path) -> anyhow::Result<CandleWam> {
     load_model_on(arg, &Device::Cpu)
+}
+
+/// The JSON half of the model `arg` names (no weights are read): a missing or foreign file is a
+/// [`BadInput`].
+pub fn load_config(arg: &Path) -> anyhow::Result<CheckpointConfig> {
+    let (_, config) = model_paths(arg);
+    let json = std::fs::read_to_string(&config)
+        .map_err(|e| BadInput(format!("cannot read model config {}: {e}", config.display())))?;
+    serde_json::from_str(&json)
+        .map_err(|e| BadInput(format!("{}: not a WAM config: {e}", config.display())).into())
 }
 
 /// [`load_model`] onto `device`.

@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::args::{TaskList, parse_positive, parse_suite};
 use crate::errors::BadInput;
-use crate::model_io::{load_episodes, load_model, load_model_on, parse_device, save_model, write_atomic};
+use crate::model_io::{load_config, load_episodes, load_model_on, parse_device, save_model, write_atomic};
 use crate::ui::Ui;
 
 /// `regen train`.
@@ -180,17 +180,18 @@ pub fn run(a: TrainArgs, ui: &Ui) -> anyhow::Result<()> {
     }
     let refs: Vec<&Episode> = episodes.iter().collect();
     let device = a.device.clone();
-    let mut model = build_model(&cfg, &refs, &device)?;
-    let mut progress = Progress::default();
-    let optim_state = match latest_checkpoint(&a.out)? {
-        Some(dir) if resumed => {
-            model = load_model_on(&dir, &device)?;
-            progress = serde_json::from_str(&std::fs::read_to_string(dir.join("progress.json"))?)?;
+    let latest = if resumed { latest_checkpoint(&a.out)? } else { None };
+    let (model, progress, optim_state) = match latest {
+        Some(dir) => {
+            let progress: Progress =
+                serde_json::from_str(&std::fs::read_to_string(dir.join("progress.json"))?)?;
             ui.notice(None, &format!("resuming {} at step {}", a.out.display(), progress.steps));
-            Some(candle_core::safetensors::load(dir.join("optim.safetensors"), &device)?)
+            let state = candle_core::safetensors::load(dir.join("optim.safetensors"), &device)?;
+            (load_model_on(&dir, &device)?, progress, Some(state))
         }
-        _ => None,
+        None => (build_model(&cfg, &refs, &device)?, Progress::default(), None),
     };
+    let mut progress = progress;
     if !resumed {
         std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
         write_atomic(&run_file, serde_json::to_string_pretty(&cfg)?.as_bytes())?;
@@ -292,7 +293,7 @@ pub fn run(a: TrainArgs, ui: &Ui) -> anyhow::Result<()> {
 /// The run config the flags ask for.
 fn requested_config(a: &TrainArgs, tasks: &[usize]) -> anyhow::Result<RunConfig> {
     let model = match &a.init {
-        Some(path) => load_model(path)?.config().clone(),
+        Some(path) => load_config(path)?.wam,
         None => WamConfig::preset(&a.preset).map_err(|e| BadInput(e.to_string()))?,
     };
     let warmup = a.warmup.unwrap_or((a.iters / 20).max(1)).min(a.iters);
