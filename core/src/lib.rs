@@ -16,9 +16,11 @@
 //! assert_eq!(world.step_count(), 1);
 //! ```
 
+pub mod continual;
 pub mod data;
 pub mod error;
 pub mod eval;
+pub mod regen;
 pub mod render;
 pub mod sim;
 pub mod suites;

@@ -10,6 +10,7 @@ mod errors;
 mod files;
 mod model_io;
 mod png_out;
+mod report;
 mod ui;
 mod xarm;
 

@@ -15,12 +15,19 @@ pub struct Ui {
     pub json: bool,
     /// `--quiet`: no progress bars, no notices.
     pub quiet: bool,
+    /// Nothing at all, not even lines or results (a command run inside another one).
+    pub silent: bool,
 }
 
 impl Ui {
     /// From the global flags.
     pub fn new(json: bool, quiet: bool) -> Ui {
-        Ui { json, quiet }
+        Ui { json, quiet, silent: false }
+    }
+
+    /// A Ui that prints nothing (for a command another command runs internally).
+    pub fn silent() -> Ui {
+        Ui { json: false, quiet: true, silent: true }
     }
 
     /// A progress bar over `len` items on stderr (hidden with `--quiet` or `--json`).
@@ -41,7 +48,7 @@ impl Ui {
 
     /// A line of human output on stdout (nothing with `--json`), printed around `pb`.
     pub fn line(&self, pb: Option<&ProgressBar>, msg: &str) {
-        if self.json {
+        if self.json || self.silent {
             return;
         }
         let print = || {
@@ -69,6 +76,9 @@ impl Ui {
 
     /// With `--json`, prints `value` as pretty JSON on stdout; otherwise runs `human`.
     pub fn result<T: Serialize>(&self, value: &T, human: impl FnOnce()) -> anyhow::Result<()> {
+        if self.silent {
+            return Ok(());
+        }
         if self.json {
             let text = serde_json::to_string_pretty(value)?;
             let _ = writeln!(std::io::stdout(), "{text}");

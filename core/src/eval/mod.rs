@@ -17,6 +17,7 @@
 //! [`Renderer::render`]: crate::render::Renderer::render
 
 pub mod imagine;
+pub mod metrics;
 pub mod rollout;
 
 #[cfg(all(test, not(target_arch = "wasm32")))]
@@ -31,6 +32,7 @@ use crate::suites::{Split, Suite, TRAIN_INITS, TaskId};
 use crate::wam::PredictOptions;
 
 pub use imagine::{ImagineConfig, ImagineMetrics, ImagineReport, TaskImagine, imagine};
+pub use metrics::{ClMetrics, SuccessMatrix};
 #[cfg(not(target_arch = "wasm32"))]
 pub use rollout::evaluate_blocking;
 pub use rollout::{EvalProgress, TrialResult, evaluate};

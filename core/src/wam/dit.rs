@@ -19,6 +19,7 @@ use candle_nn::{Init, Linear, VarBuilder};
 use rand::Rng;
 
 use super::config::WamConfig;
+use super::lora::LoraAdapter;
 use super::ops;
 use super::{ACTION_DIM, PROPRIO_DIM};
 use crate::error::{Error, Result};
@@ -94,12 +95,37 @@ pub fn unpatchify(x: &Tensor, p: usize, channels: usize, side: usize) -> Result<
     Ok(x.reshape((b, channels, side, side))?)
 }
 
+/// A linear layer of the transformer, with an optional low-rank adapter (see [`super::lora`]).
+#[derive(Clone, Debug)]
+pub(crate) struct Lin {
+    /// Variable-name prefix (`blocks.0.qkv`, ...).
+    pub(crate) name: String,
+    pub(crate) inner: Linear,
+    pub(crate) lora: Option<LoraAdapter>,
+}
+
+impl Lin {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let y = self.inner.forward(x)?;
+        match &self.lora {
+            None => Ok(y),
+            Some(l) => Ok((y + l.delta(x)?)?),
+        }
+    }
+
+    /// `(out, in)` features.
+    pub(crate) fn dims(&self) -> Result<(usize, usize)> {
+        Ok(self.inner.weight().dims2()?)
+    }
+}
+
 /// A linear layer with normal(0, `std`) weights and zero bias.
-fn linear(vb: &VarBuilder, din: usize, dout: usize, std: f64, name: &str) -> Result<Linear> {
+fn linear(vb: &VarBuilder, din: usize, dout: usize, std: f64, name: &str) -> Result<Lin> {
+    let full = if vb.prefix().is_empty() { name.to_string() } else { format!("{}.{name}", vb.prefix()) };
     let vb = vb.pp(name);
     let w = vb.get_with_hints((dout, din), "weight", Init::Randn { mean: 0.0, stdev: std })?;
     let b = vb.get_with_hints(dout, "bias", Init::Const(0.0))?;
-    Ok(Linear::new(w, Some(b)))
+    Ok(Lin { name: full, inner: Linear::new(w, Some(b)), lora: None })
 }
 
 fn xavier(din: usize) -> f64 {
@@ -109,10 +135,10 @@ fn xavier(din: usize) -> f64 {
 /// One pre-norm transformer block (adaLN modulation supplied by the caller).
 #[derive(Clone, Debug)]
 struct Block {
-    qkv: Linear,
-    proj: Linear,
-    fc1: Linear,
-    fc2: Linear,
+    qkv: Lin,
+    proj: Lin,
+    fc1: Lin,
+    fc2: Lin,
     heads: usize,
 }
 
@@ -146,6 +172,12 @@ impl Block {
     }
 }
 
+impl Block {
+    fn linears_mut(&mut self) -> [&mut Lin; 4] {
+        [&mut self.qkv, &mut self.proj, &mut self.fc1, &mut self.fc2]
+    }
+}
+
 /// `x * (1 + scale) + shift`, with `shift`/`scale` `[B, 1, d]`.
 fn modulate(x: &Tensor, shift: &Tensor, scale: &Tensor) -> Result<Tensor> {
     Ok(x.broadcast_mul(&(scale + 1.0)?)?.broadcast_add(shift)?)
@@ -157,22 +189,22 @@ pub struct Dit {
     layout: TargetLayout,
     d: usize,
     freqs: Tensor,
-    time1: Linear,
-    time2: Linear,
-    text: Linear,
-    cond_latent: Linear,
-    cond_proprio: Linear,
-    in_action: Linear,
-    in_latent: Linear,
-    in_proprio: Linear,
-    in_value: Linear,
+    time1: Lin,
+    time2: Lin,
+    text: Lin,
+    cond_latent: Lin,
+    cond_proprio: Lin,
+    in_action: Lin,
+    in_latent: Lin,
+    in_proprio: Lin,
+    in_value: Lin,
     pos: Tensor,
-    modulation: Linear,
+    modulation: Lin,
     blocks: Vec<Block>,
-    out_action: Linear,
-    out_latent: Linear,
-    out_proprio: Linear,
-    out_value: Linear,
+    out_action: Lin,
+    out_latent: Lin,
+    out_proprio: Lin,
+    out_value: Lin,
 }
 
 impl Dit {
@@ -212,6 +244,30 @@ impl Dit {
         })
     }
 
+    /// Every linear layer, mutably (to attach or merge low-rank adapters).
+    pub(crate) fn linears_mut(&mut self) -> Vec<&mut Lin> {
+        let mut out: Vec<&mut Lin> = vec![
+            &mut self.time1,
+            &mut self.time2,
+            &mut self.text,
+            &mut self.cond_latent,
+            &mut self.cond_proprio,
+            &mut self.in_action,
+            &mut self.in_latent,
+            &mut self.in_proprio,
+            &mut self.in_value,
+            &mut self.modulation,
+            &mut self.out_action,
+            &mut self.out_latent,
+            &mut self.out_proprio,
+            &mut self.out_value,
+        ];
+        for b in &mut self.blocks {
+            out.extend(b.linears_mut());
+        }
+        out
+    }
+
     /// Layout of the flat target vector.
     pub fn layout(&self) -> TargetLayout {
         self.layout
@@ -220,6 +276,28 @@ impl Dit {
     /// Velocity `[B, F]` of the noisy targets `x` `[B, F]` at flow times `t` `[B]` (0 = noise,
     /// 1 = data).
     pub fn forward(&self, cond: &Condition, x: &Tensor, t: &Tensor) -> Result<Tensor> {
+        let l = self.layout;
+        let h = self.hidden(cond, x, t)?;
+        let start = 2 * l.tokens + 2;
+        let v_actions = self.out_action.forward(&h.narrow(1, start, l.chunk)?)?;
+        let v_latents = self.out_latent.forward(&h.narrow(1, start + l.chunk, 2 * l.tokens)?)?;
+        let tail = h.narrow(1, start + l.chunk + 2 * l.tokens, 2)?;
+        let v_proprio = self.out_proprio.forward(&tail.narrow(1, 0, 1)?)?;
+        let v_value = self.out_value.forward(&tail.narrow(1, 1, 1)?)?;
+        let parts = [v_actions, v_latents, v_proprio, v_value].map(|p| p.flatten_from(1));
+        let parts = parts.into_iter().collect::<candle_core::Result<Vec<_>>>()?;
+        Ok(Tensor::cat(&parts, 1)?)
+    }
+
+    /// Final-layer features of the action tokens `[B, H, d]` (after the last norm and modulation, the
+    /// input of the action head): what the action-representation drift analysis compares.
+    pub fn action_features(&self, cond: &Condition, x: &Tensor, t: &Tensor) -> Result<Tensor> {
+        let l = self.layout;
+        Ok(self.hidden(cond, x, t)?.narrow(1, 2 * l.tokens + 2, l.chunk)?)
+    }
+
+    /// Final hidden states of the whole sequence `[B, S, d]`.
+    fn hidden(&self, cond: &Condition, x: &Tensor, t: &Tensor) -> Result<Tensor> {
         let l = self.layout;
         let (b, f) = x.dims2()?;
         if f != l.len() {
@@ -251,16 +329,7 @@ impl Dit {
             h = block.forward(&h, &m.narrow(1, 6 * i, 6)?)?;
         }
         let last = 6 * self.blocks.len();
-        let h = modulate(&ops::layer_norm(&h, 1e-6)?, &m.narrow(1, last, 1)?, &m.narrow(1, last + 1, 1)?)?;
-        let start = 2 * l.tokens + 2;
-        let v_actions = self.out_action.forward(&h.narrow(1, start, l.chunk)?)?;
-        let v_latents = self.out_latent.forward(&h.narrow(1, start + l.chunk, 2 * l.tokens)?)?;
-        let tail = h.narrow(1, start + l.chunk + 2 * l.tokens, 2)?;
-        let v_proprio = self.out_proprio.forward(&tail.narrow(1, 0, 1)?)?;
-        let v_value = self.out_value.forward(&tail.narrow(1, 1, 1)?)?;
-        let parts = [v_actions, v_latents, v_proprio, v_value].map(|p| p.flatten_from(1));
-        let parts = parts.into_iter().collect::<candle_core::Result<Vec<_>>>()?;
-        Ok(Tensor::cat(&parts, 1)?)
+        modulate(&ops::layer_norm(&h, 1e-6)?, &m.narrow(1, last, 1)?, &m.narrow(1, last + 1, 1)?)
     }
 }
 

@@ -8,6 +8,7 @@ pub mod augment;
 pub mod checkpoint;
 pub mod config;
 pub mod dit;
+pub mod lora;
 pub mod model;
 pub mod ops;
 pub mod optim;
@@ -16,7 +17,7 @@ pub mod scenes;
 #[cfg(test)]
 mod tests_measure;
 #[cfg(test)]
-mod tests_model;
+pub(crate) mod tests_model;
 #[cfg(test)]
 mod tests_tokenizer;
 pub mod text;
@@ -25,7 +26,8 @@ pub mod value;
 
 pub use checkpoint::CheckpointConfig;
 pub use config::{LossWeights, TrainConfig, WamConfig};
-pub use model::{CandleWam, Trainer};
+pub use lora::LoraConfig;
+pub use model::{CandleWam, TrainHook, Trainer};
 pub use samples::{Batch, BatchSampler, SampleSet};
 
 use serde::{Deserialize, Serialize};
@@ -81,4 +83,34 @@ pub trait WorldActionModel {
         instructions: &[&str],
         opts: &PredictOptions,
     ) -> Result<Vec<Prediction>>;
+
+    /// Batched prediction where row `i`'s noise is drawn from `seeds[i]` alone (`opts.seed` is
+    /// ignored), so a row's prediction does not depend on what else is in the batch: ReGen's
+    /// block-wise generation and any batch size give the same numbers as one call per row. The default
+    /// makes one [`Self::predict`] call per row; batched models override it.
+    fn predict_rows(
+        &self,
+        obs: &[Observation],
+        instructions: &[&str],
+        opts: &PredictOptions,
+        seeds: &[u64],
+    ) -> Result<Vec<Prediction>> {
+        check_rows(obs.len(), instructions.len(), seeds.len())?;
+        let mut out = Vec::with_capacity(obs.len());
+        for ((o, i), &seed) in obs.iter().zip(instructions).zip(seeds) {
+            let one = self.predict(std::slice::from_ref(o), &[i], &PredictOptions { seed, ..*opts })?;
+            out.extend(one);
+        }
+        Ok(out)
+    }
+}
+
+/// Checks that a batch has as many instructions and seeds as observations.
+pub(crate) fn check_rows(obs: usize, instructions: usize, seeds: usize) -> Result<()> {
+    if obs != instructions || obs != seeds {
+        return Err(crate::error::Error::InvalidArgument(format!(
+            "{obs} observations, {instructions} instructions and {seeds} seeds: they must match"
+        )));
+    }
+    Ok(())
 }

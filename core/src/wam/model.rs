@@ -9,6 +9,7 @@
 
 use std::collections::HashMap;
 
+use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use rand::{Rng, SeedableRng};
@@ -16,6 +17,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::config::{TrainConfig, WamConfig};
 use super::dit::{Condition, Dit, gaussian, patchify, unpatchify};
+use super::lora::{LoraAdapter, LoraConfig};
 use super::ops::seeded_var_builder;
 use super::optim::{AdamW, AdamWParams};
 use super::samples::{Batch, SampleSet};
@@ -191,6 +193,77 @@ impl CandleWam {
         Ok(named)
     }
 
+    /// Attaches fresh low-rank adapters to every linear layer of the transformer (replacing any
+    /// attached before) and returns their variables (`lora.<layer>.a` / `.b`, sorted) — train only
+    /// these for the `seq-lora` baseline, then [`Self::merge_lora`].
+    pub fn attach_lora(&mut self, cfg: &LoraConfig) -> Result<Vec<(String, Var)>> {
+        cfg.validate()?;
+        let device = self.device.clone();
+        let mut vars = Vec::new();
+        for (i, lin) in self.dit.linears_mut().into_iter().enumerate() {
+            let (out, inp) = lin.dims()?;
+            let adapter = LoraAdapter::new(cfg, out, inp, i as u64, &device)?;
+            vars.push((format!("lora.{}.a", lin.name), adapter.a.clone()));
+            vars.push((format!("lora.{}.b", lin.name), adapter.b.clone()));
+            lin.lora = Some(adapter);
+        }
+        vars.sort_by(|a, b| a.0.cmp(&b.0));
+        Ok(vars)
+    }
+
+    /// Folds every attached adapter into its layer's weight (`W += scale B A`) and drops the adapters;
+    /// returns how many were merged. The model computes the same function before and after.
+    pub fn merge_lora(&mut self) -> Result<usize> {
+        let data = self.varmap.data().lock().map_err(|_| lock_err())?;
+        let mut merged = 0;
+        for lin in self.dit.linears_mut() {
+            let Some(adapter) = lin.lora.take() else { continue };
+            let name = format!("{}.weight", lin.name);
+            let var = data.get(&name).ok_or_else(|| Error::Model(format!("no variable `{name}`")))?;
+            var.set(&(var.as_tensor() + adapter.weight_delta()?)?)?;
+            merged += 1;
+        }
+        Ok(merged)
+    }
+
+    /// Mean final-layer features of the action tokens, one `d_model` vector per observation: the
+    /// transformer's representation of the action it is about to denoise, taken at flow time 0 from
+    /// noise seeded by `seed` (row `i` from `seed + i`), so two models compare on the same input.
+    pub fn action_features(
+        &self,
+        obs: &[Observation],
+        instructions: &[&str],
+        seed: u64,
+    ) -> Result<Vec<Vec<f32>>> {
+        super::check_rows(obs.len(), instructions.len(), obs.len())?;
+        if obs.is_empty() {
+            return Ok(Vec::new());
+        }
+        let b = obs.len();
+        let cond = self.condition(obs, instructions)?;
+        let f = self.dit.layout().len();
+        let noise: Vec<f32> = (0..b as u64)
+            .flat_map(|i| gaussian(&mut ChaCha8Rng::seed_from_u64(seed.wrapping_add(i)), f, 1.0))
+            .collect();
+        let x = Tensor::from_vec(noise, (b, f), &self.device)?;
+        let t = Tensor::zeros(b, DType::F32, &self.device)?;
+        Ok(self.dit.action_features(&cond, &x, &t)?.mean(1)?.to_vec2::<f32>()?)
+    }
+
+    /// The transformer's condition for a batch of observations and instructions.
+    fn condition(&self, obs: &[Observation], instructions: &[&str]) -> Result<Condition> {
+        let b = obs.len();
+        let images: Vec<_> = obs.iter().flat_map(|o| [o.agentview.clone(), o.wrist.clone()]).collect();
+        let z = self.tokenizer.encode(&images_to_tensor(&images, &self.device)?)?;
+        let (_, c, l, _) = z.dims4()?;
+        let proprio: Vec<f32> = obs.iter().flat_map(|o| self.stats.normalize_proprio(&o.proprio)).collect();
+        Ok(Condition {
+            latents: self.tokens(&z.reshape((b, 2, c, l, l))?)?,
+            proprio: Tensor::from_vec(proprio, (b, PROPRIO_DIM), &self.device)?,
+            text: self.text.encode_batch(instructions, &self.device)?,
+        })
+    }
+
     /// Number of trainable parameters.
     pub fn num_params(&self) -> Result<usize> {
         Ok(self.trainable_vars()?.iter().map(|v| v.elem_count()).sum())
@@ -239,13 +312,20 @@ impl CandleWam {
         Ok((v - (x1 - x0)?)?.sqr()?.broadcast_mul(&w)?.sum_all()?)
     }
 
-    /// Integrates the flow from seeded noise: flat predictions `[B, F]`.
-    fn sample(&self, cond: &Condition, opts: &PredictOptions) -> Result<Tensor> {
+    /// Integrates the flow from seeded noise: flat predictions `[B, F]`. The noise comes from
+    /// `opts.seed` for the whole batch, or from `seeds[i]` for row `i` when given.
+    fn sample(&self, cond: &Condition, opts: &PredictOptions, seeds: Option<&[u64]>) -> Result<Tensor> {
         let b = cond.proprio.dims2()?.0;
         let f = self.dit.layout().len();
         let steps = if opts.steps == 0 { self.config.flow_steps } else { opts.steps };
-        let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
-        let mut x = Tensor::from_vec(gaussian(&mut rng, b * f, opts.temperature), (b, f), &self.device)?;
+        let noise = match seeds {
+            None => gaussian(&mut ChaCha8Rng::seed_from_u64(opts.seed), b * f, opts.temperature),
+            Some(seeds) => seeds
+                .iter()
+                .flat_map(|&s| gaussian(&mut ChaCha8Rng::seed_from_u64(s), f, opts.temperature))
+                .collect(),
+        };
+        let mut x = Tensor::from_vec(noise, (b, f), &self.device)?;
         let dt = 1.0 / steps as f64;
         for k in 0..steps {
             let t = Tensor::full((k as f64 * dt) as f32, b, &self.device)?;
@@ -274,20 +354,37 @@ impl WorldActionModel for CandleWam {
                 instructions.len()
             )));
         }
+        self.predict_batch(obs, instructions, opts, None)
+    }
+
+    /// One batched call with per-row noise.
+    fn predict_rows(
+        &self,
+        obs: &[Observation],
+        instructions: &[&str],
+        opts: &PredictOptions,
+        seeds: &[u64],
+    ) -> Result<Vec<Prediction>> {
+        super::check_rows(obs.len(), instructions.len(), seeds.len())?;
+        self.predict_batch(obs, instructions, opts, Some(seeds))
+    }
+}
+
+impl CandleWam {
+    fn predict_batch(
+        &self,
+        obs: &[Observation],
+        instructions: &[&str],
+        opts: &PredictOptions,
+        seeds: Option<&[u64]>,
+    ) -> Result<Vec<Prediction>> {
         if obs.is_empty() {
             return Ok(Vec::new());
         }
         let b = obs.len();
-        let images: Vec<_> = obs.iter().flat_map(|o| [o.agentview.clone(), o.wrist.clone()]).collect();
-        let z = self.tokenizer.encode(&images_to_tensor(&images, &self.device)?)?;
-        let (_, c, l, _) = z.dims4()?;
-        let proprio: Vec<f32> = obs.iter().flat_map(|o| self.stats.normalize_proprio(&o.proprio)).collect();
-        let cond = Condition {
-            latents: self.tokens(&z.reshape((b, 2, c, l, l))?)?,
-            proprio: Tensor::from_vec(proprio, (b, PROPRIO_DIM), &self.device)?,
-            text: self.text.encode_batch(instructions, &self.device)?,
-        };
-        let x = self.sample(&cond, opts)?;
+        let cond = self.condition(obs, instructions)?;
+        let (c, l) = (self.config.tokenizer.latent_channels, self.config.latent_side());
+        let x = self.sample(&cond, opts, seeds)?;
         let layout = self.dit.layout();
         let lat = x.narrow(1, layout.action_len(), layout.latent_len())?;
         let lat = lat.reshape((2 * b, layout.tokens, layout.token_dim))?.clamp(-1f32, 1f32)?;
@@ -310,24 +407,75 @@ impl WorldActionModel for CandleWam {
     }
 }
 
+/// What a continual-learning strategy adds to a training step (see `core::continual`).
+pub trait TrainHook {
+    /// A scalar added to the loss before the backward pass (EWC's quadratic penalty), if any.
+    fn penalty(&self) -> Result<Option<Tensor>> {
+        Ok(None)
+    }
+
+    /// Edits the gradients of the trained variables before clipping and the update (PackNet zeroes
+    /// the gradients of weights that earlier tasks own).
+    fn filter_grads(&self, _vars: &[(String, Var)], _grads: &mut GradStore) -> Result<()> {
+        Ok(())
+    }
+
+    /// Called after every optimiser update (PackNet restores the frozen weights exactly, undoing
+    /// weight decay on them).
+    fn after_update(&self) -> Result<()> {
+        Ok(())
+    }
+}
+
 /// AdamW training of a [`CandleWam`] with warm-up + cosine decay and global gradient-norm clipping.
 pub struct Trainer {
     model: CandleWam,
+    named: Vec<(String, Var)>,
     vars: Vec<Var>,
     opt: AdamW,
     cfg: TrainConfig,
     step: usize,
     last_grad_norm: f32,
+    last_penalty: f32,
+    hook: Option<Box<dyn TrainHook>>,
 }
 
 impl Trainer {
     /// A trainer of `model`'s transformer.
     pub fn new(model: CandleWam, cfg: TrainConfig) -> Result<Trainer> {
         let named = model.named_trainable_vars()?;
+        Trainer::with_vars(model, cfg, named)
+    }
+
+    /// A trainer of only `vars` (name, variable) — e.g. the adapters of [`CandleWam::attach_lora`].
+    pub fn with_vars(model: CandleWam, cfg: TrainConfig, named: Vec<(String, Var)>) -> Result<Trainer> {
+        if named.is_empty() {
+            return Err(Error::InvalidArgument("a trainer needs at least one variable".into()));
+        }
         let vars = named.iter().map(|(_, v)| v.clone()).collect();
         let params = AdamWParams { lr: cfg.lr_at(0), weight_decay: cfg.weight_decay, ..Default::default() };
-        let opt = AdamW::new(named, params)?;
-        Ok(Trainer { model, vars, opt, cfg, step: 0, last_grad_norm: 0.0 })
+        let opt = AdamW::new(named.clone(), params)?;
+        Ok(Trainer {
+            model,
+            named,
+            vars,
+            opt,
+            cfg,
+            step: 0,
+            last_grad_norm: 0.0,
+            last_penalty: 0.0,
+            hook: None,
+        })
+    }
+
+    /// Installs a strategy's hook (replacing any earlier one).
+    pub fn set_hook(&mut self, hook: Box<dyn TrainHook>) {
+        self.hook = Some(hook);
+    }
+
+    /// The penalty of the last step (0 without a hook that adds one).
+    pub fn last_penalty(&self) -> f32 {
+        self.last_penalty
     }
 
     /// The optimiser state (see [`AdamW::state`]); with the model's weights it is all a resumed run
@@ -352,7 +500,21 @@ impl Trainer {
         if !value.is_finite() {
             return Err(Error::Model(format!("non-finite loss {value} at step {}", self.step)));
         }
-        let mut grads = loss.backward()?;
+        let penalty = match &self.hook {
+            Some(h) => h.penalty()?,
+            None => None,
+        };
+        let total = match &penalty {
+            Some(p) => {
+                self.last_penalty = p.to_scalar::<f32>()?;
+                (&loss + p)?
+            }
+            None => loss,
+        };
+        let mut grads = total.backward()?;
+        if let Some(h) = &self.hook {
+            h.filter_grads(&self.named, &mut grads)?;
+        }
         let squares = self
             .vars
             .iter()
@@ -374,6 +536,9 @@ impl Trainer {
             }
         }
         self.opt.step(&grads)?;
+        if let Some(h) = &self.hook {
+            h.after_update()?;
+        }
         self.step += 1;
         Ok(value)
     }

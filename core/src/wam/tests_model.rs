@@ -27,7 +27,7 @@ fn image(res: u32, hue: u8, t: usize) -> Image {
 }
 
 /// A synthetic episode of `len` steps (`k` varies images, proprio, actions and the instruction).
-pub(super) fn episode(len: usize, k: usize, success: bool, res: u32) -> Episode {
+pub(crate) fn episode(len: usize, k: usize, success: bool, res: u32) -> Episode {
     let steps = (0..len)
         .map(|t| {
             let s = t as f32 / len as f32;
@@ -64,7 +64,7 @@ pub(super) fn tokenizer_vars(cfg: &WamConfig) -> VarMap {
     vm
 }
 
-pub(super) fn tiny_model(episodes: &[&Episode]) -> CandleWam {
+pub(crate) fn tiny_model(episodes: &[&Episode]) -> CandleWam {
     let cfg = WamConfig::tiny();
     let stats = NormStats::from_episodes(episodes).unwrap();
     CandleWam::new(cfg.clone(), &tokenizer_vars(&cfg), stats, &Device::Cpu).unwrap()

@@ -2,8 +2,10 @@
 
 mod bench;
 mod bench_model;
+mod continual;
 mod data;
 mod eval;
+mod generate;
 mod sim;
 mod tokenizer;
 mod train;
@@ -28,6 +30,10 @@ pub enum Command {
     TrainTokenizer(tokenizer::TokenizerArgs),
     /// Evaluate a WAM: closed-loop success rates in the simulator, or open-loop imagination quality.
     Eval(eval::EvalArgs),
+    /// ReGen: imagine pseudo-trajectories of previous tasks with a WAM (paper Algorithm 1).
+    Generate(generate::GenerateArgs),
+    /// Continual learning: every strategy's stages, evaluations, metrics and analyses (resumable).
+    Continual(continual::ContinualArgs),
     /// Benchmarks: simulator and renderer throughput.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -42,7 +48,9 @@ pub fn run(cmd: Command, ui: &Ui) -> anyhow::Result<()> {
         Command::Sim(c) => sim::run(c, ui),
         Command::Data(c) => data::run(c, ui),
         Command::Eval(a) => eval::run(a, ui),
+        Command::Generate(a) => generate::run(a, ui),
         Command::Bench(c) => bench::run(c, ui),
+        Command::Continual(a) => continual::run(a, ui),
         Command::Xarm(c) => xarm::run(c, ui),
         Command::Train(a) => train::run(a, ui),
         Command::TrainTokenizer(a) => tokenizer::run(a, ui),

@@ -1,6 +1,7 @@
 //! `regen sim ...`: recording expert demonstrations and rendering single frames.
 
 mod demos;
+pub use demos::record_train_demos;
 mod pool;
 mod record;
 

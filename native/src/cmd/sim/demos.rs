@@ -263,3 +263,29 @@ fn task_line(t: &TaskSummary, resumed: usize) -> String {
         t.instruction
     )
 }
+
+/// Records the train-split demonstrations of `tasks` (a task list such as `0-9`) of `suite` into
+/// `out` as `regen sim demos` would (`res` px, noise 1, existing episodes kept), printing nothing: the
+/// continual-learning command prepares its data with it.
+pub fn record_train_demos(
+    suite: Suite,
+    tasks: &str,
+    episodes: usize,
+    res: u32,
+    seed: u64,
+    out: &Path,
+) -> anyhow::Result<()> {
+    let tasks: TaskList = tasks.parse().map_err(|e: String| anyhow::anyhow!(e))?;
+    let args = DemosArgs {
+        suite,
+        tasks,
+        episodes,
+        split: super::SplitArg::Train,
+        res,
+        seed,
+        noise: 1.0,
+        threads: None,
+        out: out.to_path_buf(),
+    };
+    run(args, &Ui::silent())
+}

@@ -1,0 +1,36 @@
+//! Continual learning (DESIGN.md §7): the stage plan, the eight strategies and their mechanisms.
+//!
+//! Stage 1 trains (or loads) the base tasks; each later stage fine-tunes the previous stage's
+//! checkpoint on the new task's demonstrations plus the strategy's replay. This module holds what is
+//! pure computation — which tasks each stage introduces ([`StagePlan`]), the strategies
+//! ([`Strategy`]), online EWC ([`ewc`]), PackNet's pruning and masks ([`packnet`]), the choice of real
+//! replay for ER ([`replay`]) and the action-representation drift analysis ([`drift`]); LoRA lives
+//! with the model ([`crate::wam::lora`]) and generative replay in [`crate::regen`]. Orchestration
+//! (files, resumable stages, evaluation, reports) is the `regen continual` command's job.
+//!
+//! ```
+//! use regen_core::continual::{StagePlan, Strategy};
+//! use regen_core::suites::Suite;
+//!
+//! let plan = StagePlan::paper(Suite::Object);
+//! assert_eq!(plan.stages[0], vec![0, 1, 2, 3, 4, 5]);
+//! assert_eq!(plan.seen_after(2), vec![0, 1, 2, 3, 4, 5, 6, 7]);
+//! assert_eq!("regen-dagger".parse::<Strategy>().unwrap(), Strategy::RegenDagger);
+//! ```
+
+pub mod drift;
+pub mod ewc;
+pub mod packnet;
+pub mod plan;
+pub mod replay;
+pub mod strategy;
+
+#[cfg(test)]
+mod tests;
+
+pub use drift::{Probe, action_drift, task_centroids};
+pub use ewc::{Ewc, EwcConfig};
+pub use packnet::{PackNet, PruneReport};
+pub use plan::StagePlan;
+pub use replay::select_real_replay;
+pub use strategy::Strategy;

@@ -1,0 +1,268 @@
+//! The grounded check (DESIGN.md §7): re-execute each pseudo-trajectory's actions in the simulator
+//! and compare what the WAM imagined with what happens.
+//!
+//! World: the previous task's predicates are checked in a world whose scene is the seed's. When the
+//! seed's scene (built with the seed task's layout from its init state, then set to the seed's
+//! recorded simulator state) holds the same bodies as the previous task's scene, that is the world
+//! (`seeded_from: seed`): for ReGen-dagger seeds (the previous task's own scenes) and for suites
+//! whose tasks share one scene (Goal). Otherwise (Object: each task has its own distractors) the
+//! previous task's scene cannot be built from the seed, and its own train init state with the
+//! seed's index is used instead (`seeded_from: previous_task_init`; the imagined frames then show
+//! another scene, which the PSNR reflects). A seed with a simulator state but no init state, whose
+//! objects match the previous task's, is restored into the previous task's init state 0
+//! (`seeded_from: seed_state`). Predicates name bodies, so in Spatial the "same" bowl is the one
+//! with the same name, whatever its place.
+//!
+//! Per trajectory: grounded success (the previous task's goal held after some step), imagined
+//! success (the value rule stopped it), and the PSNR of the imagined frames (the inputs o_in_t for
+//! `t >= H`) against the frames rendered at the same steps of the re-execution (both cameras).
+
+use serde::{Deserialize, Serialize};
+
+use super::trajectory::PseudoTrajectory;
+use crate::error::{Error, Result};
+use crate::render::Renderer;
+use crate::sim::{Action, SimState, World};
+use crate::suites::{Split, Suite, TRAIN_INITS, Task, TaskId, render_states};
+use crate::wam::CHUNK;
+use crate::wam::tokenizer::psnr;
+
+/// Which world a trajectory was re-executed in (see the [module docs](self)).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "kind")]
+pub enum SeededFrom {
+    /// The seed's own scene and state.
+    Seed,
+    /// The seed's simulator state restored into the previous task's train init state 0.
+    SeedState,
+    /// The previous task's own train init state `index` (its scene differs from the seed's).
+    PreviousTaskInit {
+        /// Train init-state index.
+        index: usize,
+    },
+}
+
+/// The grounded check of one pseudo-trajectory.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GroundedTrajectory {
+    /// Previous task id.
+    pub task: usize,
+    /// Replay index.
+    pub replay: usize,
+    /// Steps re-executed.
+    pub steps: usize,
+    /// The world it was re-executed in.
+    pub seeded_from: SeededFrom,
+    /// The value rule stopped it.
+    pub imagined_success: bool,
+    /// The previous task's goal held after some step.
+    pub grounded_success: bool,
+    /// The first step after which the goal held.
+    pub grounded_step: Option<usize>,
+    /// Mean PSNR of the imagined agentview frames (t >= H) against the re-execution's, dB.
+    pub psnr_agentview: Option<f64>,
+    /// Same for the wrist camera.
+    pub psnr_wrist: Option<f64>,
+    /// Mean over both cameras (`null` when the trajectory has no step `t >= H`).
+    pub psnr: Option<f64>,
+}
+
+/// Aggregates of one task.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TaskGrounded {
+    /// Task id.
+    pub task: usize,
+    /// Trajectories.
+    pub count: usize,
+    /// Fraction the value rule stopped.
+    pub imagined_success_rate: f64,
+    /// Fraction whose re-execution reached the goal.
+    pub grounded_success_rate: f64,
+    /// Mean of the trajectories' PSNR (those that have one).
+    pub psnr: Option<f64>,
+}
+
+/// The result of [`ground`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GroundedReport {
+    /// The suite.
+    pub suite: Suite,
+    /// Trajectories checked.
+    pub count: usize,
+    /// Fraction the value rule stopped.
+    pub imagined_success_rate: f64,
+    /// Fraction whose re-execution reached the goal.
+    pub grounded_success_rate: f64,
+    /// Fraction where imagined and grounded success agree.
+    pub agreement: f64,
+    /// Fraction imagined successful but not grounded (false positives of the value rule).
+    pub imagined_only_rate: f64,
+    /// Mean of the trajectories' PSNR (those that have one), dB.
+    pub psnr: Option<f64>,
+    /// How many were re-executed in a fallback world (not the seed's scene).
+    pub fallback_worlds: usize,
+    /// Per task, by task id.
+    pub tasks: Vec<TaskGrounded>,
+    /// Per trajectory, in the given order.
+    pub trajectories: Vec<GroundedTrajectory>,
+}
+
+/// Sorted names of every body of a world (what a scene holds).
+fn body_names(w: &World) -> Vec<String> {
+    let mut v: Vec<String> = w.bodies().iter().map(|b| b.name.clone()).collect();
+    v.sort();
+    v
+}
+
+/// Sorted names of the free objects and articulations of a state.
+fn state_names(s: &SimState) -> Vec<String> {
+    let mut v: Vec<String> = s
+        .objects
+        .iter()
+        .map(|(n, _)| n.clone())
+        .chain(s.articulations.iter().map(|(n, _)| n.clone()))
+        .collect();
+    v.sort();
+    v
+}
+
+/// The world to re-execute `tr` in, for previous task `prev` (see the [module docs](self)).
+pub fn grounding_world(suite: Suite, prev: &Task, tr: &PseudoTrajectory) -> Result<(World, SeededFrom)> {
+    let origin = &tr.seed;
+    let index = origin.init.map(|i| i.index % TRAIN_INITS).unwrap_or(0);
+    let prev_world = prev.build_world(suite.init_state(TaskId(prev.id), Split::Train, index)?);
+    if let Some(init) = origin.init {
+        let seed_task = suite.task(TaskId(init.task))?;
+        let mut world = seed_task.build_world(init);
+        if init.task == prev.id || body_names(&world) == body_names(&prev_world) {
+            if let Some(state) = &origin.state {
+                world.set_state(state);
+            }
+            return Ok((world, SeededFrom::Seed));
+        }
+    } else if let Some(state) = &origin.state {
+        let mut world = prev_world;
+        if state_names(state) == state_names(&world.state()) {
+            world.set_state(state);
+            return Ok((world, SeededFrom::SeedState));
+        }
+        let init = suite.init_state(TaskId(prev.id), Split::Train, index)?;
+        return Ok((prev.build_world(init), SeededFrom::PreviousTaskInit { index }));
+    }
+    Ok((prev_world, SeededFrom::PreviousTaskInit { index }))
+}
+
+fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
+    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    (n > 0).then(|| s / n as f64)
+}
+
+/// Re-executes one trajectory (see the [module docs](self)).
+pub async fn ground_one(
+    suite: Suite,
+    tr: &PseudoTrajectory,
+    renderer: &mut Renderer,
+) -> Result<GroundedTrajectory> {
+    let prev = suite.task(TaskId(tr.task))?;
+    if let Some(s) = tr.steps.iter().find(|s| s.obs.agentview.width != renderer.res()) {
+        return Err(Error::InvalidArgument(format!(
+            "imagined frames of {0}x{0} pixels but the renderer draws {1}x{1}",
+            s.obs.agentview.width,
+            renderer.res()
+        )));
+    }
+    let (mut world, seeded_from) = grounding_world(suite, &prev, tr)?;
+    let mut states = Vec::with_capacity(tr.len());
+    let mut grounded_step = None;
+    for (t, s) in tr.steps.iter().enumerate() {
+        states.push(world.state());
+        world.step(&Action(s.action));
+        if grounded_step.is_none() && prev.success(&world) {
+            grounded_step = Some(t);
+        }
+    }
+    let late = states.get(CHUNK..).unwrap_or(&[]);
+    let frames = render_states(&mut world, late, renderer).await?;
+    let imagined = tr.steps.iter().skip(CHUNK);
+    let pairs: Vec<(f64, f64)> = imagined
+        .zip(&frames)
+        .map(|(s, (a, w))| (f64::from(psnr(&s.obs.agentview, a)), f64::from(psnr(&s.obs.wrist, w))))
+        .collect();
+    let psnr_agentview = mean(pairs.iter().map(|p| p.0));
+    let psnr_wrist = mean(pairs.iter().map(|p| p.1));
+    Ok(GroundedTrajectory {
+        task: tr.task,
+        replay: tr.replay,
+        steps: tr.len(),
+        seeded_from,
+        imagined_success: tr.stopped_by_value,
+        grounded_success: grounded_step.is_some(),
+        grounded_step,
+        psnr_agentview,
+        psnr_wrist,
+        psnr: psnr_agentview.zip(psnr_wrist).map(|(a, w)| 0.5 * (a + w)),
+    })
+}
+
+/// Re-executes every trajectory of `suite` (see the [module docs](self)); `renderer` must draw at the
+/// trajectories' resolution. `on_progress(done, total)` follows the trajectories.
+pub async fn ground(
+    suite: Suite,
+    trajectories: &[PseudoTrajectory],
+    renderer: &mut Renderer,
+    on_progress: &mut dyn FnMut(usize, usize),
+) -> Result<GroundedReport> {
+    let mut per = Vec::with_capacity(trajectories.len());
+    for (i, tr) in trajectories.iter().enumerate() {
+        per.push(ground_one(suite, tr, renderer).await?);
+        on_progress(i + 1, trajectories.len());
+    }
+    Ok(report(suite, per))
+}
+
+/// [`ground`], blocking the calling thread (pollster) until it is done.
+#[cfg(not(target_arch = "wasm32"))]
+pub fn ground_blocking(
+    suite: Suite,
+    trajectories: &[PseudoTrajectory],
+    renderer: &mut Renderer,
+    on_progress: &mut dyn FnMut(usize, usize),
+) -> Result<GroundedReport> {
+    pollster::block_on(ground(suite, trajectories, renderer, on_progress))
+}
+
+/// Aggregates per-trajectory checks.
+pub fn report(suite: Suite, trajectories: Vec<GroundedTrajectory>) -> GroundedReport {
+    let rate = |v: &[&GroundedTrajectory], f: &dyn Fn(&GroundedTrajectory) -> bool| {
+        v.iter().filter(|t| f(t)).count() as f64 / v.len().max(1) as f64
+    };
+    let all: Vec<&GroundedTrajectory> = trajectories.iter().collect();
+    let mut ids: Vec<usize> = trajectories.iter().map(|t| t.task).collect();
+    ids.sort_unstable();
+    ids.dedup();
+    let tasks = ids
+        .into_iter()
+        .map(|task| {
+            let v: Vec<&GroundedTrajectory> = all.iter().copied().filter(|t| t.task == task).collect();
+            TaskGrounded {
+                task,
+                count: v.len(),
+                imagined_success_rate: rate(&v, &|t| t.imagined_success),
+                grounded_success_rate: rate(&v, &|t| t.grounded_success),
+                psnr: mean(v.iter().filter_map(|t| t.psnr)),
+            }
+        })
+        .collect();
+    GroundedReport {
+        suite,
+        count: all.len(),
+        imagined_success_rate: rate(&all, &|t| t.imagined_success),
+        grounded_success_rate: rate(&all, &|t| t.grounded_success),
+        agreement: rate(&all, &|t| t.imagined_success == t.grounded_success),
+        imagined_only_rate: rate(&all, &|t| t.imagined_success && !t.grounded_success),
+        psnr: mean(all.iter().filter_map(|t| t.psnr)),
+        fallback_worlds: all.iter().filter(|t| t.seeded_from != SeededFrom::Seed).count(),
+        tasks,
+        trajectories,
+    }
+}

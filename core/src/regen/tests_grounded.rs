@@ -1,0 +1,152 @@
+//! Grounded-check and ReGen-dagger tests (16x16 renders): a fake WAM that knows an expert run
+//! imagines exactly that run, which re-executes to a grounded success with perfect PSNR.
+
+use super::*;
+use crate::data::{Image, Observation};
+use crate::error::Result;
+use crate::render::Renderer;
+use crate::suites::{Split, Suite, TaskId, render_states, run_expert};
+use crate::wam::{CHUNK, PredictOptions, Prediction, WorldActionModel};
+
+const RES: u32 = 16;
+
+fn renderer() -> Renderer {
+    pollster::block_on(Renderer::new(RES)).unwrap_or_else(|e| panic!("no wgpu renderer ({e})"))
+}
+
+/// Knows one expert run (rendered observations and actions): from observation `o_t` it predicts
+/// the expert's chunk from `t`, the real `o_{t+H}` and value 1 over the last 3 steps.
+struct Oracle {
+    obs: Vec<Observation>,
+    actions: Vec<[f32; 7]>,
+}
+
+impl WorldActionModel for Oracle {
+    fn resolution(&self) -> u32 {
+        RES
+    }
+
+    fn predict(&self, obs: &[Observation], _: &[&str], _: &PredictOptions) -> Result<Vec<Prediction>> {
+        let n = self.obs.len();
+        Ok(obs
+            .iter()
+            .map(|o| match self.obs.iter().position(|x| x == o) {
+                Some(t) => Prediction {
+                    actions: (0..CHUNK).map(|h| self.actions[(t + h).min(n - 1)]).collect(),
+                    future: self.obs[(t + CHUNK).min(n - 1)].clone(),
+                    value: if t + 3 >= n { 1.0 } else { 0.5 },
+                },
+                None => Prediction { actions: vec![[0.0; 7]; CHUNK], future: o.clone(), value: 0.0 },
+            })
+            .collect())
+    }
+}
+
+#[test]
+fn an_expert_oracle_imagines_the_expert_run_which_grounds_to_success() {
+    let suite = Suite::Goal;
+    let prev = suite.task(TaskId(7)).unwrap();
+    // The seed is a "current task" (goal task 0) scene: Goal tasks share one scene.
+    let init = suite.init_state(TaskId(0), Split::Train, 2).unwrap();
+    let run = run_expert(&prev, init, 300, 0.0, 3);
+    assert!(run.success, "the expert turns the stove on");
+    let mut r = renderer();
+    let mut world = prev.build_world(init);
+    let frames = pollster::block_on(render_states(&mut world, &run.states, &mut r)).unwrap();
+    let obs: Vec<Observation> = frames
+        .into_iter()
+        .zip(&run.states)
+        .map(|((agentview, wrist), s)| {
+            world.set_state(s);
+            Observation { agentview, wrist, proprio: world.proprio() }
+        })
+        .collect();
+    let oracle = Oracle { obs: obs.clone(), actions: run.actions.clone() };
+    let seed = Seed {
+        frames: obs[..CHUNK].to_vec(),
+        origin: SeedOrigin {
+            task: 0,
+            init: Some(init),
+            state: Some(run.states[0].clone()),
+            init_id: Some(2),
+        },
+    };
+    let cfg = GenerateConfig { replays: 2, ..GenerateConfig::default() };
+    let seeds = [seed];
+    let chains = plan_chains(suite, &[7], cfg.replays, &seeds, SeedPolicy::Shared).unwrap();
+    let trajs = generate(&oracle, &cfg, &seeds, &chains, &mut |_| {}).unwrap();
+    for tr in &trajs {
+        assert!(tr.stopped_by_value);
+        assert_eq!(tr.len(), run.len(), "stops at the expert's last step");
+        assert_eq!(tr.steps.iter().map(|s| s.action).collect::<Vec<_>>(), run.actions);
+        assert!(tr.steps.iter().zip(&obs).all(|(s, o)| s.obs == *o), "imagines the real frames");
+    }
+    let mut calls = Vec::new();
+    let report = ground_blocking(suite, &trajs, &mut r, &mut |d, n| calls.push((d, n))).unwrap();
+    assert_eq!(calls, vec![(1, 2), (2, 2)]);
+    assert_eq!((report.count, report.grounded_success_rate, report.imagined_success_rate), (2, 1.0, 1.0));
+    assert_eq!((report.agreement, report.imagined_only_rate, report.fallback_worlds), (1.0, 0.0, 0));
+    let g = &report.trajectories[0];
+    assert_eq!(g.seeded_from, SeededFrom::Seed);
+    assert_eq!(g.grounded_step, Some(run.len() - 1));
+    assert_eq!(g.psnr, Some(100.0), "re-rendered frames equal the imagined ones");
+    assert_eq!(report.tasks[0].task, 7);
+    let v = serde_json::to_value(&report).unwrap();
+    assert_eq!(v["trajectories"][0]["seeded_from"]["kind"], "seed");
+    assert_eq!(serde_json::from_value::<GroundedReport>(v).unwrap(), report);
+}
+
+/// A still trajectory of `len` zero-action steps of black frames for previous task `task`.
+fn still(task: usize, origin: SeedOrigin, len: usize) -> PseudoTrajectory {
+    let obs = Observation { agentview: Image::new(RES, RES), wrist: Image::new(RES, RES), proprio: [0.0; 9] };
+    let step = PseudoStep { obs, action: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0], value: 0.2 };
+    PseudoTrajectory {
+        task,
+        instruction: String::new(),
+        replay: 0,
+        seed_index: 0,
+        seed: origin,
+        steps: vec![step; len],
+        stopped_by_value: false,
+    }
+}
+
+#[test]
+fn other_scenes_fall_back_to_the_previous_tasks_init_state_and_dagger_seeds_are_own_scenes() {
+    let mut r = renderer();
+    // Object task 6 (butter) has other distractors than task 0 (alphabet soup).
+    let init = Suite::Object.init_state(TaskId(6), Split::Train, 4).unwrap();
+    let origin = SeedOrigin { task: 6, init: Some(init), state: None, init_id: Some(4) };
+    let g = pollster::block_on(ground_one(Suite::Object, &still(0, origin, CHUNK + 2), &mut r)).unwrap();
+    assert_eq!(g.seeded_from, SeededFrom::PreviousTaskInit { index: 4 });
+    assert!(!g.grounded_success && !g.imagined_success);
+    assert!(g.psnr.is_some_and(|p| p < 40.0), "black frames are far from renders: {g:?}");
+    let short = pollster::block_on(ground_one(
+        Suite::Object,
+        &still(6, SeedOrigin { task: 6, init: Some(init), state: None, init_id: None }, 5),
+        &mut r,
+    ))
+    .unwrap();
+    assert_eq!((short.seeded_from, short.psnr), (SeededFrom::Seed, None), "no step t >= H");
+
+    let seeds = dagger_seeds_blocking(Suite::Spatial, 2, &[0, 3], &mut r).unwrap();
+    assert_eq!(seeds.len(), 2);
+    for (s, index) in seeds.iter().zip([0, 3]) {
+        assert_eq!(s.frames.len(), CHUNK);
+        assert!(s.frames.iter().all(|f| *f == s.frames[0]));
+        assert_eq!((s.origin.task, s.origin.init.map(|i| i.index)), (2, Some(index)));
+        assert_eq!(s.frames[0].agentview.width, RES);
+    }
+    assert_ne!(seeds[0].frames[0], seeds[1].frames[0]);
+    let chains = plan_chains(Suite::Spatial, &[2], 3, &seeds, SeedPolicy::OwnTask).unwrap();
+    assert_eq!(chains.iter().map(|c| c.seed).collect::<Vec<_>>(), vec![0, 1, 0]);
+    let tr = still(2, seeds[1].origin.clone(), CHUNK + 1);
+    let g = pollster::block_on(ground_one(Suite::Spatial, &tr, &mut r)).unwrap();
+    assert_eq!(g.seeded_from, SeededFrom::Seed);
+    // A state without an init state is restored into the previous task's init 0 when it fits.
+    let origin = SeedOrigin { init: None, ..seeds[1].origin.clone() };
+    let g = pollster::block_on(ground_one(Suite::Spatial, &still(2, origin, 3), &mut r)).unwrap();
+    assert_eq!(g.seeded_from, SeededFrom::SeedState);
+    let err = pollster::block_on(ground_one(Suite::Spatial, &still(12, seeds[0].origin.clone(), 3), &mut r));
+    assert!(err.is_err(), "task out of range");
+}

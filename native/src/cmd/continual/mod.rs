@@ -1,0 +1,327 @@
+//! `regen continual`: the continual-learning benchmark, from nothing to the table (DESIGN.md §7).
+//!
+//! `regen continual --suite S --methods seq-ft,er,regen,... [--preset quick|paper] --out DIR`:
+//! 1. records train-split demonstrations of every task of the suite into `DIR/demos` (unless
+//!    `--data` names them; kept when already there);
+//! 2. evaluates the base checkpoint (stage 1: the shipped `models/<suite>_base`) on the base tasks
+//!    once, `DIR/base-eval.json` (every method but PackNet, whose stage 1 prunes, shares it);
+//! 3. runs every method's stages ([`stage`]), methods in parallel worker processes (`--jobs`, one
+//!    thread each), each stage finished by its `done.json`;
+//! 4. writes `results.json`, `results.md` and `plots/*.svg` ([`results`]).
+//!
+//! `DIR/plan.json` holds the whole protocol ([`protocol::Protocol`]); rerunning the same command
+//! resumes (finished stages are never redone, a killed stage restarts from the previous one and, all
+//! choices being seeded, gives the same numbers); other settings on an existing `DIR` are refused.
+
+mod protocol;
+mod results;
+mod stage;
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::Args;
+use regen_core::continual::{EwcConfig, StagePlan, Strategy};
+use regen_core::data::Episode;
+use regen_core::eval::{EvalReport, evaluate_blocking};
+use regen_core::render::Renderer;
+use regen_core::suites::Suite;
+use regen_core::wam::{LoraConfig, WorldActionModel};
+
+use self::protocol::{Protocol, generate_config, preset};
+use self::stage::{Shared, StageRecord, eval_config, read_record, run_method};
+use crate::args::{parse_positive, parse_suite};
+use crate::errors::BadInput;
+use crate::model_io::{load_config, load_episodes, load_model, write_atomic};
+use crate::ui::Ui;
+
+/// `regen continual`.
+#[derive(Debug, Args)]
+pub struct ContinualArgs {
+    /// Suite.
+    #[arg(long, value_parser = parse_suite)]
+    suite: Suite,
+    /// Methods, comma-separated (seq-ft, seq-lora, ewc, packnet, er, rar, regen, regen-dagger) or `all`.
+    #[arg(long, default_value = "all")]
+    methods: String,
+    /// `quick` (minutes: 3 stages, few steps, trials and replays) or `paper` (the paper's protocol as
+    /// far as 2 CPU cores allow).
+    #[arg(long, default_value = "paper")]
+    preset: String,
+    /// Run folder (created; rerun the same command to resume).
+    #[arg(long)]
+    out: PathBuf,
+    /// Demonstrations folder (default: recorded into OUT/demos).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Stage-1 checkpoint trained on the base tasks (default: models/<suite>_base, kitchen: models/kitchen_t1).
+    #[arg(long)]
+    base: Option<PathBuf>,
+    /// Number of stages to run (default: the preset's).
+    #[arg(long, value_parser = parse_positive)]
+    stages: Option<usize>,
+    /// Test trials per task after every stage (default: the preset's).
+    #[arg(long, value_parser = parse_positive)]
+    trials: Option<usize>,
+    /// Fine-tuning steps per stage (default: the preset's).
+    #[arg(long, value_parser = parse_positive)]
+    iters: Option<usize>,
+    /// Replays per previous task (default: the preset's).
+    #[arg(long, value_parser = parse_positive)]
+    replays: Option<usize>,
+    /// Maximum pseudo-trajectory length T_max (default: the preset's).
+    #[arg(long, value_parser = parse_positive)]
+    t_max: Option<usize>,
+    /// Train demonstrations per task (default: the preset's).
+    #[arg(long, value_parser = parse_positive)]
+    demos_per_task: Option<usize>,
+    /// Step budget of an evaluation trial (default: the suite's, as the paper).
+    #[arg(long, value_parser = parse_positive)]
+    max_steps: Option<usize>,
+    /// Base seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Methods run at once (worker processes of one thread each).
+    #[arg(long, default_value_t = 2, value_parser = parse_positive)]
+    jobs: usize,
+    /// Internal: run only this method's stages (what a worker process does).
+    #[arg(long, hide = true)]
+    only: Option<String>,
+}
+
+fn default_base(suite: Suite) -> PathBuf {
+    match suite {
+        Suite::Kitchen => PathBuf::from("models/kitchen_t1"),
+        s => PathBuf::from(format!("models/{}_base", s.name())),
+    }
+}
+
+/// The protocol the flags ask for.
+fn requested(a: &ContinualArgs) -> anyhow::Result<Protocol> {
+    let pre = preset(&a.preset, a.suite)
+        .ok_or_else(|| BadInput(format!("unknown preset `{}` (expected quick or paper)", a.preset)))?;
+    let methods = Strategy::parse_list(&a.methods).map_err(|e| BadInput(e.to_string()))?;
+    let stages = a.stages.unwrap_or(pre.stages);
+    let plan = StagePlan::first_stages(a.suite, stages).map_err(|e| BadInput(e.to_string()))?;
+    let base_model = a.base.clone().unwrap_or_else(|| default_base(a.suite));
+    let cfg = load_config(&base_model).map_err(|e| BadInput(format!("base model: {e:#}")))?;
+    let replays = a.replays.unwrap_or(pre.replays);
+    Ok(Protocol {
+        suite: a.suite,
+        preset: a.preset.clone(),
+        methods,
+        base_model,
+        resolution: cfg.wam.resolution() as u32,
+        plan,
+        demos_per_task: a.demos_per_task.unwrap_or(pre.demos_per_task).min(regen_core::suites::TRAIN_INITS),
+        trials: a.trials.unwrap_or(pre.trials),
+        eval_batch: 50,
+        step_budget: a.max_steps.map(|s| s as u32),
+        iters: a.iters.unwrap_or(pre.iters),
+        batch: pre.batch,
+        lr: 1e-4,
+        lora_lr: 5e-4,
+        aug_copies: pre.aug_copies,
+        replays,
+        generate: generate_config(a.t_max.unwrap_or(pre.t_max), replays, a.seed),
+        ewc: EwcConfig { fisher_samples: pre.fisher_samples, ..EwcConfig::default() },
+        lora: LoraConfig::default(),
+        packnet_prune: 0.75,
+        packnet_retrain: pre.packnet_retrain,
+        seed: a.seed,
+    })
+}
+
+/// Runs `regen continual`.
+pub fn run(a: ContinualArgs, ui: &Ui) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let protocol = requested(&a)?;
+    let plan_file = a.out.join("plan.json");
+    if let Some(only) = &a.only {
+        // Worker: the parent wrote plan.json and prepared the data.
+        let method: Strategy = only.parse().map_err(|e: regen_core::Error| BadInput(e.to_string()))?;
+        let (demos, base_eval) = prepare(&a, &protocol, ui)?;
+        let sh = Shared { protocol: &protocol, out: &a.out, demos: &demos, base_eval: &base_eval };
+        run_method(&sh, method, &mut |line| eprintln!("{line}"))?;
+        return Ok(());
+    }
+    if plan_file.exists() {
+        let saved: Protocol = serde_json::from_str(&std::fs::read_to_string(&plan_file)?)
+            .map_err(|e| BadInput(format!("{}: not a continual-learning plan: {e}", plan_file.display())))?;
+        if saved != protocol {
+            return Err(BadInput(format!(
+                "{} holds a run with other settings; rerun it with the same flags (or pick a new --out)",
+                a.out.display()
+            ))
+            .into());
+        }
+        ui.notice(None, &format!("resuming the run in {}", a.out.display()));
+    } else {
+        std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
+        write_atomic(&plan_file, serde_json::to_string_pretty(&protocol)?.as_bytes())?;
+    }
+    let (demos, base_eval) = prepare(&a, &protocol, ui)?;
+    let sh = Shared { protocol: &protocol, out: &a.out, demos: &demos, base_eval: &base_eval };
+    let failures = if a.jobs > 1 && protocol.methods.len() > 1 {
+        run_workers(&a, &protocol, ui)?
+    } else {
+        let mut failures = Vec::new();
+        for &m in &protocol.methods {
+            let pb = ui.progress(protocol.plan.len() as u64, m.name());
+            if let Err(e) = run_method(&sh, m, &mut |line| ui.line(Some(&pb), line)) {
+                failures.push(format!("{m}: {e:#}"));
+            }
+            pb.finish_and_clear();
+        }
+        failures
+    };
+    let mut per_method = Vec::new();
+    for &m in &protocol.methods {
+        let mut recs: Vec<StageRecord> = Vec::new();
+        for s in 1..=protocol.plan.len() {
+            match read_record(&a.out, m, s)? {
+                Some(r) => recs.push(r),
+                None => break,
+            }
+        }
+        per_method.push((m, recs));
+    }
+    let results = results::collect(&protocol, per_method)?;
+    results::write(&a.out, &results)?;
+    let summary = results::summary(&results, &a.out);
+    ui.result(&summary, || {
+        let md = results::markdown(&results);
+        let table: String = md
+            .lines()
+            .skip_while(|l| !l.starts_with("| Method"))
+            .take_while(|l| l.starts_with('|'))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let _ = write!(std::io::stderr(), "{table}");
+        ui.line(
+            None,
+            &format!(
+                "{} methods on {} in {:.0}s; results in {}",
+                results.methods.len(),
+                results.suite,
+                started.elapsed().as_secs_f64(),
+                a.out.join("results.md").display()
+            ),
+        );
+    })?;
+    anyhow::ensure!(failures.is_empty(), "{} method(s) failed: {}", failures.len(), failures.join("; "));
+    Ok(())
+}
+
+/// Demonstrations (recorded when missing) and the base model's evaluation (run once).
+fn prepare(a: &ContinualArgs, p: &Protocol, ui: &Ui) -> anyhow::Result<(Vec<Episode>, EvalReport)> {
+    let data = a.data.clone().unwrap_or_else(|| a.out.join("demos"));
+    let tasks: Vec<usize> = p.plan.stages.iter().flatten().copied().collect();
+    if a.data.is_none() && a.only.is_none() {
+        ui.notice(None, &format!("recording {} demos per task into {}", p.demos_per_task, data.display()));
+        let list = tasks.iter().map(usize::to_string).collect::<Vec<_>>().join(",");
+        crate::cmd::sim::record_train_demos(p.suite, &list, p.demos_per_task, p.resolution, p.seed, &data)?;
+    }
+    let mut demos = load_episodes(&data, p.suite.name(), &tasks)?;
+    demos.retain(|e| e.meta.init_id.is_none_or(|i| (i as usize) < p.demos_per_task));
+    for &t in &tasks {
+        if !demos.iter().any(|e| e.meta.task == t) {
+            return Err(BadInput(format!(
+                "no successful demonstration of task {t} under {}",
+                data.display()
+            ))
+            .into());
+        }
+    }
+    if let Some(bad) =
+        demos.iter().find(|e| e.steps.first().is_some_and(|s| s.obs.agentview.width != p.resolution))
+    {
+        return Err(BadInput(format!(
+            "demos are {}px but the base model takes {}px",
+            bad.steps[0].obs.agentview.width, p.resolution
+        ))
+        .into());
+    }
+    let file = a.out.join("base-eval.json");
+    let base_eval: EvalReport = if file.exists() {
+        serde_json::from_str(&std::fs::read_to_string(&file)?)?
+    } else {
+        anyhow::ensure!(a.only.is_none(), "{} is missing (the parent writes it)", file.display());
+        let model = load_model(&p.base_model)?;
+        let mut renderer =
+            pollster::block_on(Renderer::new(model.resolution())).context("cannot start the renderer")?;
+        let cfg = eval_config(p, p.plan.stages[0].clone(), 1);
+        let pb = ui.progress((cfg.tasks.len() * cfg.trials) as u64, "base eval");
+        let report = evaluate_blocking(&model, &mut renderer, &cfg, &mut |prog| {
+            pb.set_position(prog.done as u64);
+            Ok(())
+        })?;
+        pb.finish_and_clear();
+        write_atomic(&file, serde_json::to_string_pretty(&report)?.as_bytes())?;
+        report
+    };
+    Ok((demos, base_eval))
+}
+
+/// Runs the methods in worker processes, `a.jobs` at a time; returns the failures.
+fn run_workers(a: &ContinualArgs, p: &Protocol, ui: &Ui) -> anyhow::Result<Vec<String>> {
+    let exe = std::env::current_exe().context("cannot find the regen executable")?;
+    let base_args: Vec<String> =
+        std::env::args().skip(1).filter(|x| x != "--json" && x != "--quiet").collect();
+    let total = (p.methods.len() * p.plan.len()) as u64;
+    let pb = ui.progress(total, "continual");
+    let mut queue: Vec<Strategy> = p.methods.iter().rev().copied().collect();
+    let mut running: Vec<(Strategy, Child)> = Vec::new();
+    let mut failures = Vec::new();
+    loop {
+        while running.len() < a.jobs {
+            let Some(m) = queue.pop() else { break };
+            let dir = a.out.join(m.name());
+            std::fs::create_dir_all(&dir)?;
+            let log = std::fs::OpenOptions::new().create(true).append(true).open(dir.join("log.txt"))?;
+            let child = Command::new(&exe)
+                .args(&base_args)
+                .args(["--only", m.name(), "--quiet"])
+                .env("RAYON_NUM_THREADS", "1")
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(Stdio::from(log))
+                .spawn()
+                .with_context(|| format!("cannot start the {m} worker"))?;
+            running.push((m, child));
+        }
+        if running.is_empty() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(500));
+        let mut still = Vec::new();
+        for (m, mut child) in running {
+            match child.try_wait()? {
+                Some(status) if status.success() => ui.line(Some(&pb), &format!("{m}: all stages done")),
+                Some(status) => {
+                    let log = a.out.join(m.name()).join("log.txt");
+                    let last =
+                        std::fs::read_to_string(&log).ok().and_then(|t| t.lines().last().map(String::from));
+                    failures.push(format!("{m} exited with {status}: {}", last.unwrap_or_default()));
+                }
+                None => still.push((m, child)),
+            }
+        }
+        running = still;
+        let done = p
+            .methods
+            .iter()
+            .map(|&m| (1..=p.plan.len()).filter(|&s| stage_done(&a.out, m, s)).count())
+            .sum::<usize>();
+        pb.set_position(done as u64);
+    }
+    pb.finish_and_clear();
+    Ok(failures)
+}
+
+fn stage_done(out: &Path, m: Strategy, s: usize) -> bool {
+    out.join(m.name()).join(format!("stage-{s}")).join("done.json").exists()
+}

@@ -1,0 +1,309 @@
+//! `regen generate`: ReGen pseudo-trajectories of previous tasks (paper Algorithm 1,
+//! `regen_core::regen`).
+//!
+//! The WAM is prompted with each previous task's instruction and seeded with the first H frames of
+//! the current-task demonstrations under `--current-data` (chain `c` of `--per-task` x tasks uses
+//! demo `c mod #demos`, in path order), or with `--dagger` with rendered initial scenes of the
+//! previous task itself (train init states `0..per-task`). Generation is block-wise and batched
+//! (`--batch` rows per model call). Writes, atomically, `OUT/<suite>/task<k>/pseudo<nnn>.mcap` (one
+//! `pseudo` episode per trajectory, with values) and `pseudo<nnn>.png` (a filmstrip: agentview every
+//! `--every` steps side by side, the wrist row under it). `--ground` re-executes every trajectory in
+//! the simulator and reports imagined vs grounded success and PSNR.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Args;
+use regen_core::data::{Image, episode_to_bytes};
+use regen_core::regen::{
+    GenerateConfig, GenerateSummary, GroundedReport, PseudoTrajectory, Seed, SeedPolicy,
+    dagger_seeds_blocking, generate, ground_blocking, plan_chains,
+};
+use regen_core::render::Renderer;
+use regen_core::suites::{Suite, TRAIN_INITS};
+use regen_core::wam::{PredictOptions, WorldActionModel};
+use serde::Serialize;
+
+use crate::args::{TaskList, parse_noise, parse_positive, parse_suite};
+use crate::errors::BadInput;
+use crate::files::{ensure_writable_dir, write_atomic};
+use crate::model_io::{load_episodes, load_model_on, parse_device};
+use crate::png_out::write_png;
+use crate::ui::Ui;
+
+/// `regen generate`.
+#[derive(Debug, Args)]
+pub struct GenerateArgs {
+    /// The model: NAME.safetensors, NAME.json, their common stem, or a training run's folder.
+    #[arg(long)]
+    model: PathBuf,
+    /// Suite: object, goal, spatial or kitchen.
+    #[arg(long, value_parser = parse_suite)]
+    suite: Suite,
+    /// Compute device of the model: `cpu`, or `cuda[:N]` with a `cuda` build.
+    #[arg(long, default_value = "cpu", value_parser = parse_device)]
+    device: candle_core::Device,
+    /// Previous tasks to replay: `all`, a range `0-5`, a list `0,3,5` or a mix `0-3,7`.
+    #[arg(long)]
+    prev_tasks: TaskList,
+    /// Current-task demonstrations (a folder of episode MCAP files) whose first H frames seed the
+    /// chains (not needed with --dagger).
+    #[arg(long, value_name = "DIR", required_unless_present = "dagger")]
+    current_data: Option<PathBuf>,
+    /// Pseudo-trajectories per previous task (the paper's N).
+    #[arg(long, default_value_t = 10, value_parser = parse_positive)]
+    per_task: usize,
+    /// Output folder: OUT/<suite>/task<k>/pseudo<nnn>.{mcap,png}.
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Base seed of the sampling noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Maximum steps per trajectory (T_max).
+    #[arg(long, default_value_t = 200, value_parser = parse_positive)]
+    t_max: usize,
+    /// Stop when the last --window values all exceed this (and one reaches --reach).
+    #[arg(long, default_value_t = 0.99)]
+    threshold: f32,
+    /// At least one value of the window must reach this.
+    #[arg(long, default_value_t = 1.0)]
+    reach: f32,
+    /// Length of the value window.
+    #[arg(long, default_value_t = 3, value_parser = parse_positive)]
+    window: usize,
+    /// Samples per step; the highest-valued is kept.
+    #[arg(long, default_value_t = 1, value_parser = parse_positive)]
+    best_of: usize,
+    /// ReGen-dagger: seed from rendered initial scenes of each previous task (train init states).
+    #[arg(long)]
+    dagger: bool,
+    /// Continual-learning stage written into the episodes (base = 1; the first new task = 2).
+    #[arg(long, default_value_t = 2)]
+    stage: u32,
+    /// Rows (chains x steps x samples) per model call.
+    #[arg(long, default_value_t = 64, value_parser = parse_positive)]
+    batch: usize,
+    /// Denoising (flow-integration) steps per prediction (0 = the model's default).
+    #[arg(long, default_value_t = 5)]
+    steps: usize,
+    /// Scale of the initial noise (1 = as trained, 0 = the mean prediction).
+    #[arg(long, default_value_t = 1.0, value_parser = parse_noise)]
+    temperature: f32,
+    /// Filmstrip stride: one frame every this many steps.
+    #[arg(long, default_value_t = 8, value_parser = parse_positive)]
+    every: usize,
+    /// Re-execute every trajectory in the simulator: grounded vs imagined success, PSNR.
+    #[arg(long)]
+    ground: bool,
+}
+
+/// What `--json` prints.
+#[derive(Debug, Serialize)]
+struct Summary {
+    model: String,
+    suite: Suite,
+    out: String,
+    prev_tasks: Vec<usize>,
+    dagger: bool,
+    stage: u32,
+    seeds: usize,
+    config: GenerateConfig,
+    #[serde(flatten)]
+    summary: GenerateSummary,
+    /// Model rows predicted (includes best-of samples and rows past a cut).
+    rows: usize,
+    seconds: f64,
+    steps_per_second: f64,
+    files: Vec<String>,
+    grounded: Option<GroundedReport>,
+}
+
+/// `OUT/<suite>/task<k>/pseudo<nnn>`.
+fn stem(root: &Path, tr: &PseudoTrajectory) -> PathBuf {
+    root.join(format!("task{}", tr.task)).join(format!("pseudo{:03}", tr.replay))
+}
+
+/// `top` above `bottom` (widths may differ; the rest is black).
+fn vconcat(top: &Image, bottom: &Image) -> Image {
+    let w = top.width.max(bottom.width);
+    let mut out = Image::new(w, top.height + bottom.height);
+    for (img, y0) in [(top, 0u32), (bottom, top.height)] {
+        for y in 0..img.height {
+            let src = &img.data[(y * img.width * 3) as usize..((y + 1) * img.width * 3) as usize];
+            let d0 = ((y0 + y) * w * 3) as usize;
+            out.data[d0..d0 + src.len()].copy_from_slice(src);
+        }
+    }
+    out
+}
+
+/// Agentview frames every `every` steps side by side, the wrist frames under them.
+fn filmstrip(tr: &PseudoTrajectory, every: usize) -> Option<Image> {
+    let picks: Vec<_> = tr.steps.iter().step_by(every).collect();
+    let (first, rest) = picks.split_first()?;
+    let top = rest.iter().fold(first.obs.agentview.clone(), |acc, s| acc.hconcat(&s.obs.agentview));
+    let bottom = rest.iter().fold(first.obs.wrist.clone(), |acc, s| acc.hconcat(&s.obs.wrist));
+    Some(vconcat(&top, &bottom))
+}
+
+/// Runs `regen generate`.
+pub fn run(a: GenerateArgs, ui: &Ui) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let prev: Vec<usize> = a.prev_tasks.resolve(a.suite)?.iter().map(|t| t.id).collect();
+    let cfg = GenerateConfig {
+        t_max: a.t_max,
+        window: a.window,
+        threshold: a.threshold,
+        reach: a.reach,
+        best_of: a.best_of,
+        replays: a.per_task,
+        predict: PredictOptions { steps: a.steps, seed: a.seed, temperature: a.temperature },
+        max_batch: a.batch,
+    };
+    cfg.validate().map_err(|e| BadInput(e.to_string()))?;
+    let model = load_model_on(&a.model, &a.device)?;
+    let res = model.resolution();
+    let mut renderer = if a.dagger || a.ground {
+        Some(pollster::block_on(Renderer::new(res)).context("cannot start the renderer")?)
+    } else {
+        None
+    };
+    let (seeds, policy) = match (&a.current_data, &mut renderer) {
+        (_, Some(r)) if a.dagger => {
+            let indices: Vec<usize> = (0..a.per_task.min(TRAIN_INITS)).collect();
+            let mut seeds = Vec::new();
+            for &t in &prev {
+                seeds.extend(dagger_seeds_blocking(a.suite, t, &indices, r)?);
+            }
+            (seeds, SeedPolicy::OwnTask)
+        }
+        (Some(dir), _) => (current_seeds(&a, ui, dir, &prev, res)?, SeedPolicy::Shared),
+        _ => return Err(BadInput("--current-data DIR is needed without --dagger".into()).into()),
+    };
+    let chains = plan_chains(a.suite, &prev, a.per_task, &seeds, policy)?;
+    let root = a.out.join(a.suite.name());
+    for t in &prev {
+        ensure_writable_dir(&root.join(format!("task{t}")))?;
+    }
+
+    let pb = ui.progress(chains.len() as u64, "generate");
+    let gen_started = Instant::now();
+    let mut rows = 0;
+    let trajs = generate(&model, &cfg, &seeds, &chains, &mut |p| {
+        pb.set_position(p.finished as u64);
+        pb.set_message(format!("{} steps", p.steps));
+        rows = p.rows;
+    })?;
+    let gen_seconds = gen_started.elapsed().as_secs_f64();
+    pb.finish_and_clear();
+
+    let mut files = Vec::with_capacity(2 * trajs.len());
+    for tr in &trajs {
+        let stem = stem(&root, tr);
+        let mcap = stem.with_extension("mcap");
+        let bytes = episode_to_bytes(&tr.to_episode(a.suite, a.stage))?;
+        write_atomic(&mcap, &bytes).with_context(|| format!("cannot write {}", mcap.display()))?;
+        files.push(mcap.display().to_string());
+        if let Some(strip) = filmstrip(tr, a.every) {
+            let png = stem.with_extension("png");
+            write_png(&png, &strip)?;
+            files.push(png.display().to_string());
+        }
+    }
+
+    let grounded = match &mut renderer {
+        Some(r) if a.ground => {
+            let pb = ui.progress(trajs.len() as u64, "ground");
+            let report = ground_blocking(a.suite, &trajs, r, &mut |d, _| pb.set_position(d as u64))?;
+            pb.finish_and_clear();
+            Some(report)
+        }
+        _ => None,
+    };
+    let summary = GenerateSummary::of(&trajs);
+    let out = Summary {
+        model: a.model.display().to_string(),
+        suite: a.suite,
+        out: root.display().to_string(),
+        prev_tasks: prev,
+        dagger: a.dagger,
+        stage: a.stage,
+        seeds: seeds.len(),
+        config: cfg,
+        steps_per_second: summary.steps as f64 / gen_seconds.max(1e-9),
+        summary,
+        rows,
+        seconds: started.elapsed().as_secs_f64(),
+        files,
+        grounded,
+    };
+    ui.result(&out, || print_human(ui, &out))
+}
+
+/// Seeds from the successful demos of `--current-data` (every task of the suite found there).
+fn current_seeds(
+    a: &GenerateArgs,
+    ui: &Ui,
+    dir: &Path,
+    prev: &[usize],
+    res: u32,
+) -> anyhow::Result<Vec<Seed>> {
+    let all: Vec<usize> = (0..a.suite.num_tasks()).collect();
+    let episodes = load_episodes(dir, a.suite.name(), &all)?;
+    if episodes.is_empty() {
+        return Err(BadInput(format!("no successful {} episode under {}", a.suite, dir.display())).into());
+    }
+    let mut shared: Vec<usize> = episodes.iter().map(|e| e.meta.task).filter(|t| prev.contains(t)).collect();
+    shared.sort_unstable();
+    shared.dedup();
+    if !shared.is_empty() {
+        ui.notice(None, &format!("warning: --current-data holds demos of previous task(s) {shared:?}"));
+    }
+    let seeds = episodes.iter().map(Seed::from_episode).collect::<Result<Vec<_>, _>>()?;
+    if let Some(s) = seeds.iter().find(|s| s.frames[0].agentview.width != res) {
+        let w = s.frames[0].agentview.width;
+        return Err(BadInput(format!(
+            "the demos under {} hold {w}x{w} frames but the model expects {res}x{res}",
+            dir.display()
+        ))
+        .into());
+    }
+    Ok(seeds)
+}
+
+fn print_human(ui: &Ui, s: &Summary) {
+    ui.line(
+        None,
+        &format!("{:>4}  {:>5}  {:>8}  {:>11}  instruction", "task", "count", "by value", "mean length"),
+    );
+    for t in &s.summary.tasks {
+        ui.line(
+            None,
+            &format!(
+                "{:>4}  {:>5}  {:>8}  {:>11.1}  {}",
+                t.task, t.count, t.stopped_by_value, t.mean_length, t.instruction
+            ),
+        );
+    }
+    ui.line(
+        None,
+        &format!(
+            "{} pseudo-trajectories, {} steps ({:.1} steps/s), {} stopped by the value rule, in {:.1} s; files in {}",
+            s.summary.trajectories, s.summary.steps, s.steps_per_second, s.summary.stopped_by_value, s.seconds, s.out
+        ),
+    );
+    if let Some(g) = &s.grounded {
+        let psnr = g.psnr.map(|p| format!("{p:.2} dB")).unwrap_or_else(|| "n/a".into());
+        ui.line(
+            None,
+            &format!(
+                "grounded success {:.1}%, imagined {:.1}%, agreement {:.1}%, PSNR {psnr}, {} in fallback worlds",
+                100.0 * g.grounded_success_rate,
+                100.0 * g.imagined_success_rate,
+                100.0 * g.agreement,
+                g.fallback_worlds
+            ),
+        );
+    }
+}

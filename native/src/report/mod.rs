@@ -1,0 +1,14 @@
+//! Report builders for continual-learning results (DESIGN.md §7, "Analyses"): SVG plots ([`svg`]) and
+//! Markdown tables ([`markdown`]).
+//!
+//! Everything here builds a `String` and does no I/O (the caller writes the files atomically); the
+//! output is deterministic, with fixed decimals.
+
+// The builders are used by the report-writing commands; not every one is called from every build.
+#![allow(dead_code, unused_imports)]
+
+pub mod markdown;
+pub mod svg;
+
+pub use markdown::{MethodRow, matrix_table_md, results_table_md};
+pub use svg::{Series, bars_svg, heatmap_svg, line_svg};
