@@ -35,7 +35,7 @@ pub use imagine::{ImagineConfig, ImagineMetrics, ImagineReport, TaskImagine, ima
 pub use metrics::{ClMetrics, SuccessMatrix};
 #[cfg(not(target_arch = "wasm32"))]
 pub use rollout::evaluate_blocking;
-pub use rollout::{EvalProgress, TrialResult, evaluate};
+pub use rollout::{EvalProgress, TrialResult, evaluate, trial_seed};
 
 /// Trials per task in the paper's protocol.
 pub const DEFAULT_TRIALS: usize = 50;

@@ -2,13 +2,20 @@
 //!
 //! Scheduling: trials are queued task by task (trial order within a task); up to `max_batch` of them
 //! are live at once, and a finished trial's slot goes to the next queued one at the next round, so
-//! every model call is as full as the queue allows. Model call `r` (the `r`-th round) uses the noise
-//! seed [`call_seed`]`(predict.seed, r)`. The batch composition of each round is a function of the
-//! configuration and the model's outputs, so the same configuration and model give the same report.
-//! A model whose prediction for one row does not depend on the other rows of its batch or on the
-//! seed (a deterministic policy) gives the same report for every `max_batch`.
+//! every model call is as full as the queue allows. Each row of a call draws its noise from its own
+//! seed, [`trial_seed`]`(predict.seed, task, init, steps)` (through
+//! [`WorldActionModel::predict_rows`]), so a trial's numbers depend only on the base seed, the task,
+//! the init state and the model — not on `max_batch` or on which other tasks are evaluated with it
+//! (a continual-learning stage that adds a task leaves the other tasks' trials as they were, up to
+//! float rounding of different batch sizes).
 
 use super::{EvalConfig, EvalReport, TaskEval, call_seed};
+
+/// Noise seed of the model call a trial (task `task`, init state `init`) makes after `steps` steps,
+/// under base seed `seed`.
+pub fn trial_seed(seed: u64, task: usize, init: usize, steps: u32) -> u64 {
+    call_seed(seed ^ call_seed(task as u64, init), steps as usize)
+}
 use crate::data::{Episode, EpisodeMeta, Observation, Source, Step};
 use crate::error::{Error, Result};
 use crate::render::{Renderer, View};
@@ -206,8 +213,11 @@ pub async fn evaluate(
         }
         let obs = observe(&live, renderer).await?;
         let instructions: Vec<&str> = live.iter().map(|e| e.task.instruction).collect();
-        let opts = crate::wam::PredictOptions { seed: call_seed(cfg.predict.seed, rounds), ..cfg.predict };
-        let preds = model.predict(&obs, &instructions, &opts)?;
+        let seeds: Vec<u64> = live
+            .iter()
+            .map(|e| trial_seed(cfg.predict.seed, e.task.id, cfg.first_init + e.trial, e.steps))
+            .collect();
+        let preds = model.predict_rows(&obs, &instructions, &cfg.predict, &seeds)?;
         drop(obs);
         if preds.len() != live.len() {
             return Err(Error::Model(format!(

@@ -69,6 +69,9 @@ pub struct ContinualArgs {
     /// Fine-tuning steps per stage (default: the preset's).
     #[arg(long, value_parser = parse_positive)]
     iters: Option<usize>,
+    /// Mini-batch size of fine-tuning (default: the preset's).
+    #[arg(long, value_parser = parse_positive)]
+    batch: Option<usize>,
     /// Replays per previous task (default: the preset's).
     #[arg(long, value_parser = parse_positive)]
     replays: Option<usize>,
@@ -103,7 +106,8 @@ fn default_base(suite: Suite) -> PathBuf {
 fn requested(a: &ContinualArgs) -> anyhow::Result<Protocol> {
     let pre = preset(&a.preset, a.suite)
         .ok_or_else(|| BadInput(format!("unknown preset `{}` (expected quick or paper)", a.preset)))?;
-    let methods = Strategy::parse_list(&a.methods).map_err(|e| BadInput(e.to_string()))?;
+    let mut methods = Strategy::parse_list(&a.methods).map_err(|e| BadInput(e.to_string()))?;
+    methods.sort(); // the paper's table order
     let stages = a.stages.unwrap_or(pre.stages);
     let plan = StagePlan::first_stages(a.suite, stages).map_err(|e| BadInput(e.to_string()))?;
     let base_model = a.base.clone().unwrap_or_else(|| default_base(a.suite));
@@ -121,7 +125,7 @@ fn requested(a: &ContinualArgs) -> anyhow::Result<Protocol> {
         eval_batch: 50,
         step_budget: a.max_steps.map(|s| s as u32),
         iters: a.iters.unwrap_or(pre.iters),
-        batch: pre.batch,
+        batch: a.batch.unwrap_or(pre.batch),
         lr: 1e-4,
         lora_lr: 5e-4,
         aug_copies: pre.aug_copies,
@@ -273,7 +277,14 @@ fn run_workers(a: &ContinualArgs, p: &Protocol, ui: &Ui) -> anyhow::Result<Vec<S
         std::env::args().skip(1).filter(|x| x != "--json" && x != "--quiet").collect();
     let total = (p.methods.len() * p.plan.len()) as u64;
     let pb = ui.progress(total, "continual");
-    let mut queue: Vec<Strategy> = p.methods.iter().rev().copied().collect();
+    // The longest (generating, then simulator-replay and PackNet) methods start first.
+    let cost = |m: &Strategy| match m {
+        Strategy::Regen | Strategy::RegenDagger => 0,
+        Strategy::PackNet | Strategy::Rar => 1,
+        _ => 2,
+    };
+    let mut queue: Vec<Strategy> = p.methods.clone();
+    queue.sort_by_key(|m| std::cmp::Reverse(cost(m)));
     let mut running: Vec<(Strategy, Child)> = Vec::new();
     let mut failures = Vec::new();
     loop {

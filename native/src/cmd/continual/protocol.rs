@@ -97,7 +97,7 @@ pub fn preset(name: &str, suite: Suite) -> Option<Preset> {
             replays: 10,
             t_max: 200,
             fisher_samples: 64,
-            packnet_retrain: 100,
+            packnet_retrain: 50,
             aug_copies: 2,
         }),
         _ => None,
