@@ -302,3 +302,21 @@ fn call_seeds_differ_per_call_and_per_base_seed() {
     assert_ne!(call_seed(0, 0), call_seed(1, 0));
     assert_eq!(call_seed(5, 9), call_seed(5, 9));
 }
+
+#[test]
+fn a_trial_does_not_depend_on_the_other_tasks_or_the_batch() {
+    // Noisy's actions depend on its noise seed and its row in the batch; each trial's calls get their
+    // own seed and are made row by row, so a task's rollouts are the same alone or with others.
+    let cfg = EvalConfig { step_budget: Some(24), record: true, max_batch: 4, ..goal_cfg(vec![1, 4], 2) };
+    let (_, _, both) = run(&Noisy, &cfg);
+    let alone = EvalConfig { tasks: vec![1], max_batch: 1, ..cfg.clone() };
+    let (_, _, single) = run(&Noisy, &alone);
+    let task1: Vec<&Episode> = both.iter().filter(|e| e.meta.task == 1).collect();
+    assert_eq!(task1.len(), 2);
+    assert_eq!(task1, single.iter().collect::<Vec<_>>());
+    let seeds =
+        [trial_seed(0, 1, 0, 0), trial_seed(0, 1, 0, 16), trial_seed(0, 1, 1, 0), trial_seed(1, 1, 0, 0)];
+    for (i, a) in seeds.iter().enumerate() {
+        assert!(seeds[i + 1..].iter().all(|b| b != a), "{seeds:?}");
+    }
+}

@@ -83,7 +83,7 @@ pub fn preset(name: &str, suite: Suite) -> Option<Preset> {
             iters: 24,
             batch: 16,
             replays: 2,
-            t_max: 96,
+            t_max: 64,
             fisher_samples: 16,
             packnet_retrain: 8,
             aug_copies: 0,
