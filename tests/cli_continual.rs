@@ -146,3 +146,31 @@ fn bad_input_is_one_line_and_exit_code_2() {
     a[i + 1] = "9";
     fails(&a, "stages");
 }
+
+#[test]
+fn a_run_killed_mid_stage_and_rerun_gives_the_same_table() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = tiny_checkpoint(dir.path());
+    let base = base.to_str().unwrap();
+    let whole = dir.path().join("whole");
+    let killed = dir.path().join("killed");
+    let methods = "seq-ft,ewc";
+    let reference = json_ok(&args(base, whole.to_str().unwrap(), methods, "1"));
+    // SIGKILL once the second stage of the first method has started (its folder exists, no done.json).
+    let killed_s = killed.to_str().unwrap();
+    let mut child = common::command(&args(base, killed_s, methods, "1"))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let stage2 = killed.join("seq-ft/stage-2");
+    let started = std::time::Instant::now();
+    while !stage2.exists() && started.elapsed().as_secs() < 240 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!killed.join("seq-ft/stage-2/done.json").exists(), "killed before the last stage finished");
+    let resumed = json_ok(&args(base, killed_s, methods, "1"));
+    assert_eq!(resumed["methods"], reference["methods"]);
+}
