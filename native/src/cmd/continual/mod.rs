@@ -166,6 +166,8 @@ pub fn run(a: ContinualArgs, ui: &Ui) -> anyhow::Result<()> {
     } else {
         std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
         write_atomic(&plan_file, serde_json::to_string_pretty(&protocol)?.as_bytes())?;
+        let commit = results::git_commit().unwrap_or_default();
+        write_atomic(&a.out.join("commit.txt"), commit.as_bytes())?;
     }
     let (demos, base_eval) = prepare(&a, &protocol, ui)?;
     let sh = Shared { protocol: &protocol, out: &a.out, demos: &demos, base_eval: &base_eval };
@@ -193,7 +195,9 @@ pub fn run(a: ContinualArgs, ui: &Ui) -> anyhow::Result<()> {
         }
         per_method.push((m, recs));
     }
-    let results = results::collect(&protocol, per_method)?;
+    let first_commit =
+        std::fs::read_to_string(a.out.join("commit.txt")).ok().filter(|c| !c.trim().is_empty());
+    let results = results::collect(&protocol, first_commit.map(|c| c.trim().to_string()), per_method)?;
     results::write(&a.out, &results)?;
     let summary = results::summary(&results, &a.out);
     ui.result(&summary, || {

@@ -39,6 +39,9 @@ pub struct Results {
     pub suite: String,
     pub preset: String,
     pub protocol: Protocol,
+    /// The commit the run was started at (its stages may span several invocations).
+    pub started_at_commit: Option<String>,
+    /// The commit that wrote these results.
     pub git_commit: Option<String>,
     pub methods: Vec<MethodResult>,
 }
@@ -93,19 +96,25 @@ pub fn method_result(
     })
 }
 
-fn git_commit() -> Option<String> {
+/// The current git commit, if the working directory is a git checkout.
+pub fn git_commit() -> Option<String> {
     let out = std::process::Command::new("git").args(["rev-parse", "HEAD"]).output().ok()?;
     out.status.success().then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
 }
 
 /// Assembles the results of every method.
-pub fn collect(p: &Protocol, per_method: Vec<(Strategy, Vec<StageRecord>)>) -> anyhow::Result<Results> {
+pub fn collect(
+    p: &Protocol,
+    started_at_commit: Option<String>,
+    per_method: Vec<(Strategy, Vec<StageRecord>)>,
+) -> anyhow::Result<Results> {
     let methods =
         per_method.into_iter().map(|(m, s)| method_result(p, m, s)).collect::<anyhow::Result<Vec<_>>>()?;
     Ok(Results {
         suite: p.suite.name().into(),
         preset: p.preset.clone(),
         protocol: p.clone(),
+        started_at_commit,
         git_commit: git_commit(),
         methods,
     })
@@ -163,7 +172,7 @@ pub fn markdown(r: &Results) -> String {
     let mut md = format!("# Continual learning on {} (preset `{}`)\n\n", r.suite, r.preset);
     md += &format!(
         "Stages {:?}; {} trials per task (test split); {} fine-tuning steps x batch {} per stage; {} \
-         replays per previous task; base model `{}`; seed {}; commit {}.\n\n",
+         replays per previous task; base model `{}`; seed {}; started at commit {}, written at {}.\n\n",
         p.plan.stages,
         p.trials,
         p.iters,
@@ -171,6 +180,7 @@ pub fn markdown(r: &Results) -> String {
         p.replays,
         p.base_model.display(),
         p.seed,
+        r.started_at_commit.as_deref().unwrap_or("unknown"),
         r.git_commit.as_deref().unwrap_or("unknown")
     );
     md += "## Metrics over stages (percent)\n\n";
