@@ -153,9 +153,11 @@ pub fn run_method(
             let base = load_model(&p.base_model)?;
             base_centroids = Some(task_centroids(&base, &probes_ref(&probes), p.seed)?);
         }
-        let r = renderer.get_or_insert_with_result(|| {
-            pollster::block_on(Renderer::new(p.resolution)).context("cannot start the renderer")
-        })?;
+        if renderer.is_none() {
+            renderer =
+                Some(pollster::block_on(Renderer::new(p.resolution)).context("cannot start the renderer")?);
+        }
+        let r = renderer.as_mut().expect("started above");
         let dir = stage_dir(sh.out, method, stage);
         std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
         let mut rec = StageRecord {
@@ -174,9 +176,9 @@ pub fn run_method(
             seconds: 0.0,
         };
         if stage == 1 {
-            base_stage(sh, method, &mut st, &mut rec, &dir, log)?;
+            st = base_stage(sh, method, st, &mut rec, log)?;
         } else {
-            continual_stage(sh, method, &mut st, &mut rec, &dir, r, log)?;
+            st = continual_stage(sh, method, st, &mut rec, &dir, r, log)?;
         }
         if rec.has_model {
             save_model(&st.model, &dir, "model")?;
@@ -199,7 +201,8 @@ pub fn run_method(
                 rec.rates.insert(t.task, t.success_rate);
             }
         }
-        let centroids = task_centroids(&eval_model(&st, method, 1)?, &probes_ref(&probes), p.seed)?;
+        let masked = masked_model(&st, method, 1)?;
+        let centroids = task_centroids(masked.as_ref().unwrap_or(&st.model), &probes_ref(&probes), p.seed)?;
         rec.drift = Some(action_drift(base_centroids.as_ref().expect("computed above"), &centroids)?);
         rec.seconds = started.elapsed().as_secs_f64();
         write_atomic(&dir.join("done.json"), serde_json::to_string_pretty(&rec)?.as_bytes())?;
@@ -214,11 +217,11 @@ pub fn run_method(
     Ok(records)
 }
 
-/// The model that answers for tasks of `stage` (PackNet: its task mask; others: the model itself).
-fn eval_model(st: &State, method: Strategy, stage: usize) -> anyhow::Result<CandleWam> {
+/// PackNet's task-masked copy of the model for tasks of `stage`; `None` = the model itself answers.
+fn masked_model(st: &State, method: Strategy, stage: usize) -> anyhow::Result<Option<CandleWam>> {
     match (&st.packnet, method) {
-        (Some(n), Strategy::PackNet) => Ok(n.masked_for_stage(&st.model, (stage - 1) as u8)?),
-        _ => Ok(st.model.deep_clone()?),
+        (Some(n), Strategy::PackNet) => Ok(Some(n.masked_for_stage(&st.model, (stage - 1) as u8)?)),
+        _ => Ok(None),
     }
 }
 
@@ -237,9 +240,9 @@ fn evaluate_stage(
     };
     let mut out = Vec::new();
     for (s, tasks) in groups {
-        let model =
-            if method == Strategy::PackNet { eval_model(st, method, s)? } else { st.model.deep_clone()? };
-        out.push(evaluate_blocking(&model, r, &eval_config(p, tasks, stage), &mut |_| Ok(()))?);
+        let masked = masked_model(st, method, s)?;
+        let model = masked.as_ref().unwrap_or(&st.model);
+        out.push(evaluate_blocking(model, r, &eval_config(p, tasks, stage), &mut |_| Ok(()))?);
     }
     Ok(out)
 }
@@ -345,11 +348,10 @@ fn train(
 fn base_stage(
     sh: &Shared<'_>,
     method: Strategy,
-    st: &mut State,
+    mut st: State,
     rec: &mut StageRecord,
-    _dir: &Path,
     log: &mut dyn FnMut(&str),
-) -> anyhow::Result<()> {
+) -> anyhow::Result<State> {
     let p = sh.protocol;
     let base_demos = demos_of(sh, &p.plan.stages[0]);
     match method {
@@ -364,32 +366,47 @@ fn base_stage(
             let net = st.packnet.as_mut().expect("packnet state");
             rec.prune = Some(net.prune_stage(&st.model, 0)?);
             log(&format!("packnet stage 1: pruned {:?}", rec.prune));
-            if p.packnet_retrain > 0 {
-                let set = sample_set(p, &st.model, &base_demos, 1)?;
-                let hook = net.retrain_hook(&st.model, 0)?;
-                let model = std::mem::replace(&mut st.model, load_model(&p.base_model)?);
-                let mut trainer = Trainer::new(model, train_config(p, p.packnet_retrain, p.lr))?;
-                trainer.set_hook(Box::new(hook));
-                rec.train = Some(train(p, &mut trainer, &set, p.packnet_retrain, 1, log)?);
-                st.model = trainer.into_model();
-            }
+            let (model, tr) = packnet_retrain(p, net, st.model, 0, &base_demos, 1, log)?;
+            st.model = model;
+            rec.train = tr;
             rec.has_model = true;
         }
         _ => {}
     }
-    Ok(())
+    Ok(st)
+}
+
+/// PackNet's short re-training of the entries `owner` just kept (none with `packnet_retrain` = 0).
+fn packnet_retrain(
+    p: &Protocol,
+    net: &PackNet,
+    model: CandleWam,
+    owner: u8,
+    demos: &[&Episode],
+    stage: usize,
+    log: &mut dyn FnMut(&str),
+) -> anyhow::Result<(CandleWam, Option<TrainRecord>)> {
+    if p.packnet_retrain == 0 {
+        return Ok((model, None));
+    }
+    let set = sample_set(p, &model, demos, stage)?;
+    let hook = net.retrain_hook(&model, owner)?;
+    let mut trainer = Trainer::new(model, train_config(p, p.packnet_retrain, p.lr))?;
+    trainer.set_hook(Box::new(hook));
+    let tr = train(p, &mut trainer, &set, p.packnet_retrain, stage, log)?;
+    Ok((trainer.into_model(), Some(tr)))
 }
 
 /// A continual stage: replay, fine-tuning, the strategy's end-of-stage step.
 fn continual_stage(
     sh: &Shared<'_>,
     method: Strategy,
-    st: &mut State,
+    mut st: State,
     rec: &mut StageRecord,
     dir: &Path,
     r: &mut Renderer,
     log: &mut dyn FnMut(&str),
-) -> anyhow::Result<()> {
+) -> anyhow::Result<State> {
     let p = sh.protocol;
     let previous = p.plan.previous(stage_index(rec));
     let new_demos = demos_of(sh, &rec.introduced);
@@ -470,8 +487,7 @@ fn continual_stage(
     data.extend(replay.iter().filter(|e| !e.steps.is_empty()));
     let set = sample_set(p, &st.model, &data, rec.stage)?;
     let stage_u8 = stage_index(rec) as u8;
-    let placeholder = || load_model(&p.base_model);
-    let model = std::mem::replace(&mut st.model, placeholder()?);
+    let model = st.model;
     let mut trainer = match method {
         Strategy::SeqLora => {
             let mut model = model;
@@ -517,20 +533,12 @@ fn continual_stage(
         Strategy::PackNet => {
             let net = st.packnet.as_mut().expect("packnet");
             rec.prune = Some(net.prune_stage(&st.model, stage_u8)?);
-            if p.packnet_retrain > 0 {
-                let hook = net.retrain_hook(&st.model, stage_u8)?;
-                let model = std::mem::replace(&mut st.model, placeholder()?);
-                let mut trainer = Trainer::new(model, train_config(p, p.packnet_retrain, p.lr))?;
-                trainer.set_hook(Box::new(hook));
-                let own = sample_set(p, trainer.model(), &new_demos, rec.stage)?;
-                train(p, &mut trainer, &own, p.packnet_retrain, rec.stage, log)?;
-                st.model = trainer.into_model();
-            }
+            st.model = packnet_retrain(p, net, st.model, stage_u8, &new_demos, rec.stage, log)?.0;
         }
         _ => {}
     }
     rec.has_model = true;
-    Ok(())
+    Ok(st)
 }
 
 /// 0-based index of a record's stage.
@@ -569,18 +577,4 @@ fn xy_paths(sh: &Shared<'_>, trajs: &[PseudoTrajectory]) -> Option<XyPaths> {
         imagined: tr.steps.iter().map(|s| xy(&s.obs.proprio)).collect(),
         demonstrated: demo.steps.iter().map(|s| xy(&s.obs.proprio)).collect(),
     })
-}
-
-/// `Option::get_or_insert_with` for a fallible constructor.
-trait GetOrInsertResult<T> {
-    fn get_or_insert_with_result(&mut self, f: impl FnOnce() -> anyhow::Result<T>) -> anyhow::Result<&mut T>;
-}
-
-impl<T> GetOrInsertResult<T> for Option<T> {
-    fn get_or_insert_with_result(&mut self, f: impl FnOnce() -> anyhow::Result<T>) -> anyhow::Result<&mut T> {
-        if self.is_none() {
-            *self = Some(f()?);
-        }
-        Ok(self.as_mut().expect("just set"))
-    }
 }
