@@ -8,12 +8,16 @@ mod common;
 
 use std::fs;
 
-use common::{Reaped, assert_fails, json_ok, report_ports_arg, start_sim_controller, tiny_checkpoint};
+use common::{Reaped, assert_fails, json_ok, report_ports_arg, start_sim_controller_with, tiny_checkpoint};
 use regen::data::{Source, read_episode};
 
 /// Starts the simulated controller; returns it with "HOST:PORT" and the `--report-ports` value.
 fn start_controller() -> (Reaped, String, String) {
-    let (child, v) = start_sim_controller();
+    controller_with(&[])
+}
+
+fn controller_with(extra: &[&str]) -> (Reaped, String, String) {
+    let (child, v) = start_sim_controller_with(extra);
     (child, format!("127.0.0.1:{}", v["control_port"]), report_ports_arg(&v))
 }
 
@@ -90,6 +94,47 @@ fn run_an_untrained_model_against_the_sim_controller() {
     assert_eq!(r["model_calls"], 2, "one call per 16-action chunk");
     assert_eq!(v["cameras"], "sim");
     assert!(v["success"].is_boolean());
+}
+
+/// `regen xarm run --cameras sim` sees what `regen eval` sees: on the same test init the first
+/// observation (images from the local scene, proprio from the controller's report) and the noise
+/// seed are the same, so the model chooses the same first chunk; after it the scene is stepped
+/// with the executed actions, which here (the real arm's guards lifted, loose bridge limits) are
+/// the model's.
+#[test]
+fn run_chooses_the_same_first_chunk_as_eval_on_the_same_trial() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = tiny_checkpoint(dir.path());
+    let m = model.to_str().unwrap();
+    let rollouts = dir.path().join("rollouts");
+    let init = "3";
+    let args = ["--json", "eval", "--model", m, "--suite", "kitchen", "--tasks", "0", "--trials", "1"];
+    let more = ["--first-init", init, "--max-steps", "16", "--save-rollouts", rollouts.to_str().unwrap()];
+    json_ok(&[&args[..], &more[..]].concat());
+    let bytes = fs::read(rollouts.join("kitchen/task0/rollout003.mcap")).unwrap();
+    let eval = read_episode(&bytes).unwrap();
+    assert_eq!(eval.steps.len(), 16);
+
+    let (_ctl, robot, ports) = controller_with(&["--max-joint-speed", "20"]);
+    #[rustfmt::skip]
+    let args = [
+        "--json", "xarm", "run", "--model", m, "--task", TASK, "--robot", &robot, "--report-ports", &ports,
+        "--init", init, "--max-steps", "16", "--substeps", "10", "--max-joint-speed", "10",
+        "--max-ang-speed", "12", "--max-speed", "1500", "--max-step", "10", "--max-rot-step", "0.1",
+        "--workspace", "150,-450,0,700,450,600",
+    ];
+    let v = json_ok(&args);
+    assert_eq!(v["report"]["stop"], "Finished", "{v}");
+    let ticks = v["ticks"].as_array().unwrap();
+    assert_eq!(ticks.len(), 16, "{v}");
+    let f = |x: &serde_json::Value| x.as_f64().unwrap() as f32;
+    for (i, (t, s)) in ticks.iter().zip(&eval.steps).enumerate() {
+        let action: Vec<f32> = t["action"].as_array().unwrap().iter().map(f).collect();
+        let clamped = regen::sim::Action(action.clone().try_into().unwrap()).clamped();
+        let same = clamped.iter().zip(&s.action).all(|(a, b)| (a - b).abs() < 1e-4);
+        assert!(same, "tick {i}: bridge {action:?} vs eval {:?}", s.action);
+    }
+    println!("xarm run vs eval: first chunk identical, translation kept {}", v["translation_kept"]);
 }
 
 #[test]

@@ -103,7 +103,14 @@ impl Drop for Reaped {
 /// Starts `regen xarm sim-controller` on free ports; returns it with the JSON line it printed
 /// (`host`, `control_port`, `report_ports.{normal,rich,real}`).
 pub fn start_sim_controller() -> (Reaped, serde_json::Value) {
-    let child = command(&["--json", "xarm", "sim-controller", "--port", "0", "--report-ports", "0,0,0"])
+    start_sim_controller_with(&[])
+}
+
+/// [`start_sim_controller`] with extra flags.
+pub fn start_sim_controller_with(extra: &[&str]) -> (Reaped, serde_json::Value) {
+    let mut args = vec!["--json", "xarm", "sim-controller", "--port", "0", "--report-ports", "0,0,0"];
+    args.extend_from_slice(extra);
+    let child = command(&args)
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit())
         .spawn()

@@ -43,6 +43,11 @@ pub struct SimControllerArgs {
     /// TCP offset along the flange's z axis at power-up, mm (172 = the xArm Gripper's TCP).
     #[arg(long, default_value_t = 0.0)]
     tcp_offset_z: f32,
+    /// Joint speed guard, rad/s (C24 above it). The xArm7's is π; a larger value is for
+    /// simulation only, e.g. to compare `regen xarm run` with `regen eval`, whose action scale
+    /// turns the wrist faster than a real arm can.
+    #[arg(long, default_value_t = std::f32::consts::PI)]
+    max_joint_speed: f32,
     /// Stop after this many seconds (default: run until killed or Ctrl-C).
     #[arg(long)]
     seconds: Option<f64>,
@@ -108,6 +113,10 @@ fn sim_controller(a: &SimControllerArgs, ui: &Ui) -> anyhow::Result<()> {
         ..ControllerConfig::default()
     };
     cfg.arm.tcp_offset[2] = a.tcp_offset_z;
+    if !(a.max_joint_speed.is_finite() && a.max_joint_speed > 0.0) {
+        return Err(BadInput("--max-joint-speed must be a positive number of rad/s".into()).into());
+    }
+    cfg.arm.joint_speed_max = a.max_joint_speed;
     let sim = SimController::start(cfg).map_err(|e| {
         let hint = if e.kind() == std::io::ErrorKind::PermissionDenied {
             " (ports below 1024 need root; pick another with --port)"
@@ -333,6 +342,15 @@ pub struct RunArgs {
     /// Largest TCP angular speed, rad/s.
     #[arg(long, default_value_t = 1.0)]
     max_ang_speed: f32,
+    /// Largest joint speed, rad/s (faster steps are shortened; the xArm7's own limit is π).
+    #[arg(long, default_value_t = 1.5)]
+    max_joint_speed: f32,
+    /// Largest TCP translation per servo command, mm (the protocol's servo guard is 10).
+    #[arg(long, default_value_t = 5.0)]
+    max_step: f32,
+    /// Largest TCP rotation per servo command, rad.
+    #[arg(long, default_value_t = 0.05)]
+    max_rot_step: f32,
     /// Log safety violations and holds on stderr.
     #[arg(long)]
     verbose: bool,
@@ -345,8 +363,21 @@ struct RunSummary {
     cameras: String,
     success: Option<bool>,
     success_step: Option<usize>,
+    /// Executed over requested translation, summed over the moving ticks (`--cameras sim`).
+    translation_kept: f64,
+    /// Largest distance between the local scene's TCP and the controller's (`--cameras sim`), mm.
+    scene_gap_mm: Option<f32>,
+    /// Every moving tick: the model's action and the executed one (with `--cameras sim`, the one
+    /// the local scene applied), to compare a run with `regen eval --save-rollouts` step by step.
+    ticks: Vec<TickTrace>,
     report: crate::xarm::bridge::BridgeReport,
     config: crate::xarm::bridge::BridgeConfig,
+}
+
+#[derive(Serialize)]
+struct TickTrace {
+    action: [f32; 7],
+    executed: [f32; 7],
 }
 
 fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
@@ -356,8 +387,8 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
     use regen_core::sim::Action;
     use regen_core::suites::{Split, Suite, TaskId};
 
-    use crate::xarm::bridge::{self, BlankCameras, BridgeConfig, CameraSource};
-    use crate::xarm::camera::SimCameras;
+    use crate::xarm::bridge::{self, BlankCameras, BridgeConfig, CameraSource, TickFlow};
+    use crate::xarm::camera::{SimCameras, follow};
     use crate::xarm::safety::SafetyLimits;
 
     let (host, port) = split_robot(&a.robot)?;
@@ -375,10 +406,13 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
         workspace_max: [ws[3], ws[4], ws[5]],
         max_speed_mm_s: a.max_speed,
         max_ang_speed_rad_s: a.max_ang_speed,
+        max_joint_speed_rad_s: a.max_joint_speed,
+        max_step_mm: a.max_step,
+        max_rot_step_rad: a.max_rot_step,
         ..SafetyLimits::default()
     };
     limits.validate().map_err(|e| BadInput(format!("safety limits: {e}")))?;
-    let cfg = BridgeConfig {
+    let mut cfg = BridgeConfig {
         hz: a.hz,
         substeps: a.substeps,
         max_steps: a.max_steps,
@@ -402,16 +436,20 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
             let task = suite.task(TaskId(id))?;
             let init = suite.init_state(TaskId(id), Split::Test, a.init)?;
             let w = Rc::new(RefCell::new(task.build_world(init)));
+            // Noise seeded as `regen eval` seeds this trial (see `bridge`), for a trial-by-trial
+            // comparison.
+            (cfg.task_id, cfg.init) = (id, a.init);
             Some((task, w))
         }
         CameraKind::Blank => None,
     };
     let model = crate::model_io::load_model(&a.model)?;
     let res = regen_core::wam::WorldActionModel::resolution(&model);
-    let mut cameras: Box<dyn CameraSource> = match &world {
-        Some((_, w)) => Box::new(SimCameras::new(w.clone(), res)?),
-        None => Box::new(BlankCameras),
+    let mut sim_cameras = match &world {
+        Some((_, w)) => Some(SimCameras::new(w.clone(), res)?),
+        None => None,
     };
+    let mut blank = BlankCameras;
     let ccfg = ClientConfig {
         control_port: port,
         reports: vec![(ReportKind::Real, ports[2]), (ReportKind::Normal, ports[0])],
@@ -431,19 +469,34 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
     let mut success_step = None;
     let mut step = 0usize;
     let pb = ui.progress(a.max_steps as u64, "xarm run");
-    let report = bridge::run(&client, &model, cameras.as_mut(), &a.task, &cfg, stop, |_, action| {
+    // Translation the model asked for vs what the arm executed (action units, clamped as the
+    // simulator clamps them).
+    let (mut asked, mut moved) = (0.0f64, 0.0f64);
+    let mut ticks = Vec::new();
+    let norm = |a: &[f32; 7]| f64::from(Action(*a).clamped()[..3].iter().map(|v| v * v).sum::<f32>().sqrt());
+    let cameras: &mut dyn CameraSource = match sim_cameras.as_mut() {
+        Some(c) => c,
+        None => &mut blank,
+    };
+    let report = bridge::run(&client, &model, cameras, &a.task, &cfg, stop, |tick| {
         pb.inc(1);
         step += 1;
-        let Some((task, w)) = &world else { return true };
-        if success_step.is_some() {
-            return false;
-        }
+        let Some((task, w)) = &world else {
+            ticks.push(TickTrace { action: tick.action, executed: tick.executed });
+            return TickFlow::Continue;
+        };
+        // The local scene follows the controller's arm (a shortened step stays short) and may
+        // stop the hand at a contact.
         let mut w = w.borrow_mut();
-        w.step(&Action(*action));
+        let (applied, flow) = follow(&mut w, tick);
+        ticks.push(TickTrace { action: tick.action, executed: applied });
+        asked += norm(&tick.action);
+        moved += norm(&applied);
         if task.success(&w) {
             success_step = Some(step);
+            return TickFlow::Stop;
         }
-        true
+        flow
     });
     pb.finish_and_clear();
     // Leave the arm stopped (SET_STATE(4)); after a fault the loop has already sent it.
@@ -455,6 +508,9 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
         cameras: format!("{:?}", a.cameras).to_lowercase(),
         success: world.as_ref().map(|_| success_step.is_some()),
         success_step,
+        translation_kept: if asked > 0.0 { moved / asked } else { 1.0 },
+        scene_gap_mm: sim_cameras.as_ref().map(SimCameras::max_gap_mm),
+        ticks,
         report,
         config: cfg,
     };
@@ -477,6 +533,10 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
         );
         ui.line(None, &format!("send       mean {:.3} ms, max {:.3} ms", r.send_ms_mean, r.send_ms_max));
         ui.line(None, &format!("safety     {} violations {:?}", r.violations, r.violation_samples));
+        ui.line(
+            None,
+            &format!("executed   {:.1}% of the requested translation", summary.translation_kept * 100.0),
+        );
         if let Some(s) = summary.success {
             ui.line(None, &format!("success    {s} (local scene, step {:?})", summary.success_step));
         }

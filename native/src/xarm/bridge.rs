@@ -3,15 +3,28 @@
 //! watchdog that holds or stops the arm.
 //!
 //! Each control tick:
+//! 0. the loop waits (up to `settle_ms`) for a report newer than the last servo command, so the
+//!    observation shows the arm where the last tick left it, not one report period behind;
 //! 1. the watchdog checks the report stream: a controller error, a stopped state (4) or a
 //!    lost connection stops the run; a report older than `stale_state` holds position;
 //! 2. the [`CameraSource`] gives both camera frames (a frame older than `stale_camera` holds);
 //! 3. when the action chunk is exhausted the model is queried (all `CHUNK` actions run before
-//!    re-planning); a call slower than `policy_deadline` holds for that tick;
+//!    re-planning); a call slower than `policy_deadline` holds for that tick. The call's noise
+//!    seed is [`trial_seed`]`(seed, task_id, init, executed ticks)`, exactly as `regen eval`
+//!    seeds trial `init` of task `task_id`, so a run against a simulated scene can be compared
+//!    with the evaluator trial by trial;
 //! 4. the action becomes a TCP target (delta in the base frame, scaled by [`POS_SCALE`] and
 //!    [`ROT_SCALE`]) that is interpolated into `substeps` servo-cartesian commands (mode 1), each
 //!    through [`Safety::clip`], with the watchdog checked before every send;
-//! 5. the gripper is driven open/closed by the sign of the gripper action.
+//! 5. the gripper is driven open/closed by the sign of the gripper action;
+//! 6. the caller's `on_tick` sees the observation, the model's action, the action the arm
+//!    actually executed (the motion from the tick's start target to the last target the safety
+//!    layer let through, in action units) and that last target. It may answer
+//!    [`TickFlow::Reached`] with the pose the arm really got to, when a local simulated scene
+//!    stopped the hand at a contact the controller does not know about: the next action then
+//!    applies to that pose (as in the simulator, where a blocked motion is lost), and the
+//!    interpolation from the controller's target brings the arm back onto it through the safety
+//!    layer.
 //!
 //! "Hold" sends nothing: in servo mode the controller keeps the last target. "Stop" sends
 //! SET_STATE(4) (the protocol's stop, which clears the command cache; reference §6, §10) once,
@@ -28,6 +41,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use regen_core::data::{Image, Observation};
+use regen_core::eval::trial_seed;
 use regen_core::glam::Vec3;
 use regen_core::sim::action::{POS_SCALE, ROT_SCALE};
 use regen_core::sim::hand::gap_of_units;
@@ -55,6 +69,9 @@ pub struct Frames {
     pub wrist: Image,
     /// When the frames were captured.
     pub captured: Instant,
+    /// The gripper's measured opening (xArm units, 0 closed … 850 open) when the source knows it
+    /// (a simulated scene does); otherwise the proprio uses the last commanded gripper target.
+    pub gripper_units: Option<f32>,
 }
 
 /// Where the bridge's images come from. An implementation for real cameras grabs the latest
@@ -72,7 +89,7 @@ impl CameraSource for BlankCameras {
     fn frames(&mut self, _status: &ArmStatus, resolution: u32) -> anyhow::Result<Frames> {
         let mut img = Image::new(resolution, resolution);
         img.data.fill(128);
-        Ok(Frames { agentview: img.clone(), wrist: img, captured: Instant::now() })
+        Ok(Frames { agentview: img.clone(), wrist: img, captured: Instant::now(), gripper_units: None })
     }
 }
 
@@ -91,12 +108,18 @@ pub struct BridgeConfig {
     pub lost_state_ms: u64,
     /// A camera frame older than this holds position, ms.
     pub stale_camera_ms: u64,
+    /// Longest wait for a report newer than the last servo command before observing, ms.
+    pub settle_ms: u64,
     /// A model call slower than this holds the arm for that tick, ms.
     pub policy_deadline_ms: u64,
     /// Denoising steps and seed of the model.
     pub steps: usize,
     /// Seed of the model's noise.
     pub seed: u64,
+    /// Task index in the noise seed (see the module docs; any number on a real robot).
+    pub task_id: usize,
+    /// Init-state index in the noise seed (see the module docs; any number on a real robot).
+    pub init: usize,
     /// Drive the gripper.
     pub gripper: bool,
     /// The safety limits.
@@ -114,9 +137,12 @@ impl Default for BridgeConfig {
             stale_state_ms: 100,
             lost_state_ms: 1000,
             stale_camera_ms: 200,
+            settle_ms: 25,
             policy_deadline_ms: 1000,
             steps: 5,
             seed: 0,
+            task_id: 0,
+            init: 0,
             gripper: true,
             limits: SafetyLimits::default(),
             verbose: false,
@@ -174,9 +200,16 @@ pub struct BridgeReport {
     pub stop_ms: Option<f64>,
 }
 
-/// The proprio vector (DESIGN.md §3) of a reported TCP pose (mm, rpy) and gripper units.
-pub fn proprio_of(pose: &[f32; 6], gripper_units: f32) -> [f32; 9] {
-    let p = pose_from_wire(pose);
+/// The proprio vector (DESIGN.md §3) of a reported TCP pose (mm, rpy), joints and gripper units.
+/// A rotation has two quaternions (q and −q); the simulator's comes from its forward kinematics,
+/// so the sign is the one that agrees with the FK of the reported `joints` (what the model was
+/// trained on), not whatever the roll/pitch/yaw conversion happens to give.
+pub fn proprio_of(pose: &[f32; 6], joints: &[f32; 7], gripper_units: f32) -> [f32; 9] {
+    let mut p = pose_from_wire(pose);
+    let fk = regen_core::sim::kinematics::tcp_pose(joints, regen_core::sim::kinematics::GRIPPER_TCP_OFFSET);
+    if p.rot.dot(fk.rot) < 0.0 {
+        p.rot = -p.rot;
+    }
     let half = gap_of_units(gripper_units) * 0.5;
     [p.pos.x, p.pos.y, p.pos.z, p.rot.x, p.rot.y, p.rot.z, p.rot.w, half, -half]
 }
@@ -191,6 +224,40 @@ pub fn action_target(from: &[f32; 6], action: &[f32; 7]) -> [f32; 6] {
     let w = Vec3::new(a[3], a[4], a[5]) * ROT_SCALE;
     p.rot = (regen_core::glam::Quat::from_scaled_axis(w) * p.rot).normalize();
     pose_to_wire(&p)
+}
+
+/// The action (the inverse of [`action_target`], unclamped) that moves the TCP from `from` to
+/// `to` (wire units), with gripper component `gripper`.
+pub fn executed_action(from: &[f32; 6], to: &[f32; 6], gripper: f32) -> [f32; 7] {
+    let (a, b) = (pose_from_wire(from), pose_from_wire(to));
+    let d = (b.pos - a.pos) / POS_SCALE;
+    let w = (b.rot * a.rot.inverse()).normalize().to_scaled_axis() / ROT_SCALE;
+    [d.x, d.y, d.z, w.x, w.y, w.z, gripper]
+}
+
+/// One executed control tick, as the loop's `on_tick` callback sees it.
+#[derive(Clone, Debug)]
+pub struct Tick<'a> {
+    /// The observation the action was chosen from.
+    pub obs: &'a Observation,
+    /// The model's action.
+    pub action: [f32; 7],
+    /// The action the arm executed: the model's after the safety layer (shortened or held
+    /// steps, a substep loop cut by a stale report); see [`executed_action`].
+    pub executed: [f32; 7],
+    /// The last TCP target sent (wire units): where the controller's arm is going.
+    pub target: [f32; 6],
+}
+
+/// What `on_tick` tells the loop.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TickFlow {
+    /// Go on.
+    Continue,
+    /// End the run (as finished).
+    Stop,
+    /// Go on; the arm only got to this TCP pose (wire units), so the next action starts there.
+    Reached([f32; 6]),
 }
 
 /// Linear position / slerp orientation between two wire poses, `t` in [0, 1].
@@ -254,8 +321,8 @@ pub fn prepare(client: &XarmClient, cfg: &BridgeConfig) -> anyhow::Result<()> {
 }
 
 /// Runs the loop until `max_steps`, a fault, or `stop`. The arm must be prepared ([`prepare`]).
-/// `on_tick` sees every tick's observation and the action about to run (for logging or a local
-/// scene mirror); returning false ends the run (as finished) before the action is sent.
+/// `on_tick` sees every tick that moved (not the held ones) after its commands were sent (for
+/// logging, or to step a local scene); see [`TickFlow`] for its answer.
 pub fn run(
     client: &XarmClient,
     model: &dyn WorldActionModel,
@@ -263,7 +330,7 @@ pub fn run(
     task: &str,
     cfg: &BridgeConfig,
     stop: &AtomicBool,
-    mut on_tick: impl FnMut(&Observation, &[f32; 7]) -> bool,
+    mut on_tick: impl FnMut(&Tick) -> TickFlow,
 ) -> BridgeReport {
     let mut report = BridgeReport::default();
     let mut stats = Stats::default();
@@ -305,7 +372,15 @@ pub fn run(
     let mut reason = StopReason::Finished;
     let mut fault_seen: Option<Instant> = None;
     let mut last_send: Option<Instant> = None;
+    let mut executed_ticks = 0u32;
+    let mut reached: Option<[f32; 6]> = None;
     'ticks: while report.steps < cfg.max_steps {
+        if let Some(sent) = last_send {
+            let deadline = sent.max(Instant::now()) + Duration::from_millis(cfg.settle_ms);
+            while client.status().updated.is_none_or(|u| u <= sent) && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_micros(500));
+            }
+        }
         let status = client.status();
         match watch(&status, cfg, stop) {
             Watch::Stop(r) => {
@@ -338,11 +413,12 @@ pub fn run(
         let obs = Observation {
             agentview: frames.agentview,
             wrist: frames.wrist,
-            proprio: proprio_of(&status.pose, gripper_units),
+            proprio: proprio_of(&status.pose, &status.joints, frames.gripper_units.unwrap_or(gripper_units)),
         };
         if chunk.is_empty() {
             let t0 = Instant::now();
-            let out = model.predict(std::slice::from_ref(&obs), &[task], &opts);
+            let seed = trial_seed(cfg.seed, cfg.task_id, cfg.init, executed_ticks);
+            let out = model.predict_rows(std::slice::from_ref(&obs), &[task], &opts, &[seed]);
             let ms = t0.elapsed().as_secs_f64() * 1e3;
             stats.model.push(ms);
             report.model_calls += 1;
@@ -376,15 +452,12 @@ pub fn run(
             }
         }
         let Some(action) = chunk.pop() else { continue };
-        if !on_tick(&obs, &action) {
-            report.steps += 1;
-            break;
-        }
         let from = safety.last().pose;
-        let target = action_target(&from, &action);
+        let target = action_target(&reached.take().unwrap_or(from), &action);
         let want_gripper = if action[6] > 0.0 { GRIPPER_CLOSED } else { GRIPPER_OPEN };
         // Substeps are timed from now if the tick started late (e.g. after a model call).
         let tick_start = next_tick.max(Instant::now());
+        let mut sent = 0usize;
         for k in 1..=substeps {
             let status = client.status();
             match watch(&status, cfg, stop) {
@@ -420,6 +493,7 @@ pub fn run(
             }
             stats.send.push(t0.elapsed().as_secs_f64() * 1e3);
             report.commands += 1;
+            sent += 1;
             if k == 1 && cfg.gripper && cmd.gripper != gripper_units {
                 if client.gripper_set_position(cmd.gripper as i32).is_err() && cfg.verbose {
                     eprintln!("xarm run: gripper command failed");
@@ -432,6 +506,21 @@ pub fn run(
             }
         }
         report.steps += 1;
+        if sent == 0 {
+            // A stale report before the first substep: nothing moved, the tick was a hold.
+            report.held += 1;
+            next_tick = next_tick.max(tick_start);
+            pace(&mut next_tick, period);
+            continue;
+        }
+        executed_ticks += 1;
+        let last = safety.last().pose;
+        let executed = executed_action(&from, &last, action[6]);
+        match on_tick(&Tick { obs: &obs, action, executed, target: last }) {
+            TickFlow::Continue => {}
+            TickFlow::Stop => break,
+            TickFlow::Reached(p) => reached = Some(p),
+        }
         next_tick = next_tick.max(tick_start);
         pace(&mut next_tick, period);
     }

@@ -12,12 +12,12 @@ use std::rc::Rc;
 use std::sync::atomic::AtomicBool;
 
 use regen_core::data::{Episode, EpisodeMeta, Observation, Source, Step};
-use regen_core::sim::Action;
 use regen_core::sim::world::World;
 use regen_core::suites::{Expert, Task};
 use regen_core::wam::{PredictOptions, Prediction, WorldActionModel};
 
-use super::bridge::{self, BridgeConfig, BridgeReport, CameraSource};
+use super::bridge::{self, BridgeConfig, BridgeReport, CameraSource, TickFlow};
+use super::camera::follow;
 use super::client::XarmClient;
 
 /// The scripted expert behind the [`WorldActionModel`] interface: one action per call (so the
@@ -92,16 +92,14 @@ pub fn record_episode(
     let init_state = world.borrow().state();
     let mut steps = Vec::new();
     let mut success = false;
-    let report = bridge::run(client, expert, cameras, task.instruction, cfg, stop, |obs, action| {
-        if success || expert.done() {
-            return false;
-        }
+    let report = bridge::run(client, expert, cameras, task.instruction, cfg, stop, |tick| {
+        // The episode records what the scene executed (the expert's action after the safety layer).
         let mut w = world.borrow_mut();
         let state = w.state();
-        w.step(&Action(*action));
-        steps.push(Step { obs: obs.clone(), action: *action, value: None, state: Some(state) });
+        let (applied, flow) = follow(&mut w, tick);
+        steps.push(Step { obs: tick.obs.clone(), action: applied, value: None, state: Some(state) });
         success = task.success(&w);
-        true
+        if success || expert.done() { TickFlow::Stop } else { flow }
     });
     let meta = EpisodeMeta {
         instruction: task.instruction.to_string(),

@@ -7,8 +7,10 @@
 //!    `min(max_step_mm, max_speed_mm_s · period)`, the rotation step to
 //!    `min(max_rot_step_rad, max_ang_speed_rad_s · period)`;
 //! 4. the target must have an IK solution (seeded from the last one) with every joint at least
-//!    `joint_margin_rad` inside [`JOINT_LIMITS`] and no joint moving more than
-//!    `max_joint_speed_rad_s · period`; otherwise the arm holds the last target.
+//!    `joint_margin_rad` inside [`JOINT_LIMITS`]; otherwise the arm holds the last target;
+//! 5. no joint may move more than `max_joint_speed_rad_s · period`: a faster step is shortened
+//!    (the largest fraction of the way from the last target that respects the limit, found by
+//!    bisection on IK solutions), or held if even a small fraction is too fast.
 //!
 //! The box is convex and the first target is the (checked) start pose, so every output is inside
 //! the box, within one step of the previous output, and reachable inside the joint limits.
@@ -122,8 +124,9 @@ pub enum Violation {
     RotationTooLarge { step_rad: f32, max_rad: f32 },
     /// No IK solution inside the joint limits (with margin); the arm holds the last target.
     JointLimit { joints: [f32; 7] },
-    /// The IK solution moves a joint faster than the limit; the arm holds the last target.
-    JointSpeed { joint: usize, step_rad: f32, max_rad: f32 },
+    /// The IK solution moves a joint faster than the limit; the step was shortened to `kept`
+    /// of the way (0 = held at the last target).
+    JointSpeed { joint: usize, step_rad: f32, max_rad: f32, kept: f32 },
     /// The gripper target was out of 0..850 or not finite; it was clamped.
     Gripper { value: f32 },
 }
@@ -144,7 +147,13 @@ impl fmt::Display for Violation {
             Violation::JointLimit { joints } => {
                 write!(f, "no IK inside the joint limits {joints:?} (holding)")
             }
-            Violation::JointSpeed { joint, step_rad, max_rad } => {
+            Violation::JointSpeed { joint, step_rad, max_rad, kept } if *kept > 0.0 => write!(
+                f,
+                "J{} step {step_rad:.3} rad > {max_rad:.3} rad (shortened to {:.0}%)",
+                joint + 1,
+                kept * 100.0
+            ),
+            Violation::JointSpeed { joint, step_rad, max_rad, .. } => {
                 write!(f, "J{} step {step_rad:.3} rad > {max_rad:.3} rad (holding)", joint + 1)
             }
             Violation::Gripper { value } => write!(f, "gripper target {value} outside 0..850 (clamped)"),
@@ -294,17 +303,62 @@ impl Safety {
             self.last = held;
             return (held, v);
         }
-        let fastest = (0..7)
-            .map(|j| (j, (r.q[j] - self.last_joints[j]).abs()))
-            .fold((0, 0.0f32), |a, b| if b.1 > a.1 { b } else { a });
+        let fastest = fastest_joint(&r.q, &self.last_joints);
         if fastest.1 > max_joint_step {
-            v.push(Violation::JointSpeed { joint: fastest.0, step_rad: fastest.1, max_rad: max_joint_step });
-            let held = ServoCommand { pose: self.last.pose, gripper };
-            self.last = held;
-            return (held, v);
+            let kept = self.shorten(&last_pose, &target, max_joint_step);
+            v.push(Violation::JointSpeed {
+                joint: fastest.0,
+                step_rad: fastest.1,
+                max_rad: max_joint_step,
+                kept: kept.map_or(0.0, |k| k.0),
+            });
+            let Some((_, q, short)) = kept else {
+                let held = ServoCommand { pose: self.last.pose, gripper };
+                self.last = held;
+                return (held, v);
+            };
+            self.last_joints = q;
+            self.last = ServoCommand { pose: short, gripper };
+            return (self.last, v);
         }
         self.last_joints = r.q;
         self.last = ServoCommand { pose, gripper };
         (self.last, v)
     }
+
+    /// The largest fraction (of 8 bisection halvings, at least 1/256) of the way from `from` to
+    /// `to` whose IK solution stays inside the joint limits with no joint moving more than
+    /// `max_joint_step`: (fraction, joints, wire pose), or `None` if even the smallest is too fast.
+    fn shorten(&self, from: &Pose, to: &Pose, max_joint_step: f32) -> Option<(f32, [f32; 7], [f32; 6])> {
+        let offset = self.limits.tcp_offset_mm / 1000.0;
+        let at = |t: f32| -> Option<([f32; 7], [f32; 6])> {
+            let p = Pose { pos: from.pos.lerp(to.pos, t), rot: from.rot.slerp(to.rot, t).normalize() };
+            let r = self.ik.solve(&self.last_joints, &p, offset);
+            let reach_ok = r.converged || (r.pos_err < 1e-3 && r.rot_err < 1e-2);
+            let ok = reach_ok
+                && self.limits.joints_ok(&r.q)
+                && fastest_joint(&r.q, &self.last_joints).1 <= max_joint_step;
+            let wire = pose_to_wire(&p);
+            // The shortened pose must stay inside the box (it is between two points inside it).
+            ok.then_some((r.q, wire)).filter(|(_, w)| self.limits.in_box(&[w[0], w[1], w[2]]))
+        };
+        let (mut lo, mut hi) = (0.0f32, 1.0f32);
+        let mut best = None;
+        for _ in 0..8 {
+            let mid = 0.5 * (lo + hi);
+            match at(mid) {
+                Some((q, w)) => {
+                    lo = mid;
+                    best = Some((mid, q, w));
+                }
+                None => hi = mid,
+            }
+        }
+        best
+    }
+}
+
+/// The joint that moves most between `a` and `b`, and by how much (rad).
+fn fastest_joint(a: &[f32; 7], b: &[f32; 7]) -> (usize, f32) {
+    (0..7).map(|j| (j, (a[j] - b[j]).abs())).fold((0, 0.0f32), |x, y| if y.1 > x.1 { y } else { x })
 }

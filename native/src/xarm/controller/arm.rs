@@ -106,6 +106,9 @@ pub struct ArmConfig {
     pub initial_joints: [f32; DOF],
     /// TCP offset at power-up (mm, rad); 0 = the flange, as on a controller never configured.
     pub tcp_offset: [f32; 6],
+    /// Joint speed guard, rad/s: faster motion raises C24. [`JOINT_SPEED_MAX`] (π, the xArm7's)
+    /// unless a simulation lifts it on purpose.
+    pub joint_speed_max: f32,
 }
 
 impl Default for ArmConfig {
@@ -115,6 +118,7 @@ impl Default for ArmConfig {
             robot_sn: RobotSn { arm: "XS1304SIM00001".into(), control_box: "AC1303SIM00001".into() },
             initial_joints: READY_JOINTS,
             tcp_offset: [0.0; 6],
+            joint_speed_max: JOINT_SPEED_MAX,
         }
     }
 }
@@ -435,7 +439,7 @@ impl Arm {
             *v = if dt > 0.0 { ((self.joints[i] - before[i]) as f64 / dt) as f32 } else { 0.0 };
         }
         let fastest = self.joint_speeds.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-        if fastest > JOINT_SPEED_MAX * SPEED_MARGIN {
+        if fastest > self.cfg.joint_speed_max * SPEED_MARGIN {
             self.fault(ControllerError::SpeedLimit);
             return;
         }

@@ -394,7 +394,7 @@ impl Arm {
             }
         }
         let step = self.joints.iter().zip(&q).fold(0.0f32, |m, (a, b)| m.max((b - a).abs()));
-        if f64::from(step) / dt > f64::from(JOINT_SPEED_MAX) * 1.05 {
+        if f64::from(step) / dt > f64::from(self.cfg.joint_speed_max) * 1.05 {
             self.fault(ControllerError::SpeedLimit);
             return Outcome::invalid();
         }

@@ -10,12 +10,18 @@ use std::time::{Duration, Instant};
 use regen_core::data::Observation;
 use regen_core::wam::{CHUNK, PredictOptions, Prediction, WorldActionModel};
 
-use crate::xarm::bridge::{self, BlankCameras, BridgeConfig, BridgeReport, CameraSource, StopReason};
+use crate::xarm::bridge::{
+    self, BlankCameras, BridgeConfig, BridgeReport, CameraSource, StopReason, TickFlow,
+};
 use crate::xarm::client::{ClientConfig, XarmClient};
 use crate::xarm::codec::report::ReportKind;
 use crate::xarm::controller::arm::STATE_STOPPED;
 use crate::xarm::controller::{ControllerConfig, SimController};
 use crate::xarm::error::ControllerError;
+use crate::xarm::pose::{pose_from_wire, pose_to_wire, rotation_angle};
+use crate::xarm::safety::SafetyLimits;
+use regen_core::sim::action::ROT_SCALE;
+use regen_core::sim::kinematics::{READY_JOINTS, tcp_pose};
 
 /// How long after a visible fault the loop must have stopped (spec 100 ms; CI margin ×3).
 const STOP_BUDGET: Duration = Duration::from_millis(300);
@@ -68,7 +74,9 @@ fn start(cfg: ControllerConfig) -> (SimController, XarmClient) {
 
 fn run(client: &XarmClient, model: &StubModel, cfg: &BridgeConfig, stop: &AtomicBool) -> BridgeReport {
     bridge::prepare(client, cfg).expect("bring-up");
-    bridge::run(client, model, &mut BlankCameras, "put the carrot in the bowl", cfg, stop, |_, _| true)
+    bridge::run(client, model, &mut BlankCameras, "put the carrot in the bowl", cfg, stop, |_| {
+        TickFlow::Continue
+    })
 }
 
 /// Runs the loop while `fault` fires after `after`; returns the report and the time from the
@@ -88,15 +96,10 @@ fn run_with_fault(
             fault();
             Instant::now()
         });
-        let report = bridge::run(
-            client,
-            model,
-            &mut BlankCameras,
-            "put the carrot in the bowl",
-            cfg,
-            &stop,
-            |_, _| true,
-        );
+        let report =
+            bridge::run(client, model, &mut BlankCameras, "put the carrot in the bowl", cfg, &stop, |_| {
+                TickFlow::Continue
+            });
         let done = Instant::now();
         let fired = h.join().unwrap();
         (report, done.saturating_duration_since(fired))
@@ -111,7 +114,9 @@ fn the_loop_runs_at_15_hz_and_moves_as_commanded() {
     let cfg = BridgeConfig { max_steps: 45, ..BridgeConfig::default() };
     bridge::prepare(&c, &cfg).unwrap();
     let x0 = c.status().pose[0];
-    let r = bridge::run(&c, &model, &mut BlankCameras, "t", &cfg, &AtomicBool::new(false), |_, _| true);
+    let r = bridge::run(&c, &model, &mut BlankCameras, "t", &cfg, &AtomicBool::new(false), |_| {
+        TickFlow::Continue
+    });
     std::thread::sleep(Duration::from_millis(100));
     let s = c.status();
     println!(
@@ -130,6 +135,55 @@ fn the_loop_runs_at_15_hz_and_moves_as_commanded() {
     let want = r.commands as f32 / cfg.substeps as f32;
     assert!((dx - want).abs() < 3.0, "moved {dx} mm in x, expected {want}");
     assert_eq!((s.error, s.mode), (0, 1));
+    sim.shutdown();
+}
+
+#[test]
+fn executed_action_inverts_action_target() {
+    let from = pose_to_wire(&tcp_pose(&READY_JOINTS, 0.172));
+    for a in [
+        [0.3f32, -0.2, 0.1, 0.0, 0.0, 0.0, 1.0],
+        [0.0, 0.0, 0.0, 0.1, -0.2, 0.3, -1.0],
+        [-1.0, 1.0, -0.5, 0.4, 0.4, -0.4, 0.0],
+    ] {
+        let to = bridge::action_target(&from, &a);
+        let back = bridge::executed_action(&from, &to, a[6]);
+        for k in 0..7 {
+            assert!((back[k] - a[k]).abs() < 2e-3, "{a:?} -> {back:?}");
+        }
+    }
+}
+
+#[test]
+fn a_shortened_step_is_what_the_tick_reports_as_executed() {
+    let (sim, c) = start(ControllerConfig::ephemeral());
+    // Yaw 0.2 · ROT_SCALE = 0.1 rad per tick (1.5 rad/s) against a 0.4 rad/s joint limit.
+    let model = StubModel::new([0.0, 0.0, 0.0, 0.0, 0.0, 0.2, -1.0]);
+    let limits =
+        SafetyLimits { max_joint_speed_rad_s: 0.4, max_ang_speed_rad_s: 8.0, ..SafetyLimits::default() };
+    let cfg = BridgeConfig { max_steps: 16, limits, ..BridgeConfig::default() };
+    bridge::prepare(&c, &cfg).unwrap();
+    let start_pose = c.status().pose;
+    let mut ticks = Vec::new();
+    let r = bridge::run(&c, &model, &mut BlankCameras, "t", &cfg, &AtomicBool::new(false), |t| {
+        ticks.push((t.action, t.executed));
+        TickFlow::Continue
+    });
+    std::thread::sleep(Duration::from_millis(100));
+    let end_pose = c.status().pose;
+    assert_eq!(r.stop, Some(StopReason::Finished), "{r:?}");
+    assert!(r.violation_samples.iter().any(|v| v.contains("shortened")), "{:?}", r.violation_samples);
+    assert!(ticks.len() + r.held == 16 && !ticks.is_empty(), "{} ticks, {} held", ticks.len(), r.held);
+    let mut turned = 0.0;
+    for (action, executed) in &ticks {
+        assert_eq!(action[5], 0.2);
+        assert!(executed[5] > 0.0 && executed[5] < 0.9 * action[5], "executed {executed:?}");
+        assert!(executed[..5].iter().all(|v| v.abs() < 0.02), "executed {executed:?}");
+        turned += executed[5] * ROT_SCALE;
+    }
+    // The executed actions add up to the rotation the controller's arm made.
+    let ang = rotation_angle(pose_from_wire(&start_pose).rot, pose_from_wire(&end_pose).rot);
+    assert!((ang - turned).abs() < 0.01, "arm turned {ang} rad, executed actions {turned} rad");
     sim.shutdown();
 }
 
@@ -184,7 +238,9 @@ fn stalled_reports_hold_and_then_stop() {
     let cfg = BridgeConfig { max_steps: 100, lost_state_ms: 400, ..BridgeConfig::default() };
     bridge::prepare(&c, &cfg).expect("bring-up");
     let t0 = Instant::now();
-    let r = bridge::run(&c, &model, &mut BlankCameras, "t", &cfg, &AtomicBool::new(false), |_, _| true);
+    let r = bridge::run(&c, &model, &mut BlankCameras, "t", &cfg, &AtomicBool::new(false), |_| {
+        TickFlow::Continue
+    });
     let t = t0.elapsed();
     println!("bridge: silent reports -> stopped after {:.0} ms (limit 400 ms)", t.as_secs_f64() * 1e3);
     // The last report can be up to 3.3 s old when the run starts: the loop stops at once then.
@@ -204,7 +260,9 @@ fn a_late_policy_holds_position() {
     let cfg = BridgeConfig { max_steps: 4, policy_deadline_ms: 50, ..BridgeConfig::default() };
     bridge::prepare(&c, &cfg).unwrap();
     let p0 = c.status().pose;
-    let r = bridge::run(&c, &model, &mut BlankCameras, "t", &cfg, &AtomicBool::new(false), |_, _| true);
+    let r = bridge::run(&c, &model, &mut BlankCameras, "t", &cfg, &AtomicBool::new(false), |_| {
+        TickFlow::Continue
+    });
     assert_eq!(r.stop, Some(StopReason::Finished), "{r:?}");
     // Every tick holds (a late call, or a report gone stale meanwhile on a loaded machine).
     assert_eq!((r.commands, r.held), (0, 4), "{r:?}");
@@ -243,7 +301,9 @@ fn an_out_of_bounds_target_is_clamped_at_the_box() {
             }
             (peak, reached, still)
         });
-        let r = bridge::run(&c, &model, &mut BlankCameras, "t", &cfg, &AtomicBool::new(false), |_, _| true);
+        let r = bridge::run(&c, &model, &mut BlankCameras, "t", &cfg, &AtomicBool::new(false), |_| {
+            TickFlow::Continue
+        });
         stop.store(true, Ordering::Relaxed);
         let (peak, reached, still) = watcher.join().unwrap();
         (r, peak, reached, still)
@@ -276,7 +336,7 @@ fn ctrl_c_stops_the_arm() {
             stop.store(true, Ordering::Relaxed);
             Instant::now()
         });
-        let r = bridge::run(&c, &model, &mut BlankCameras, "t", &cfg, &stop, |_, _| true);
+        let r = bridge::run(&c, &model, &mut BlankCameras, "t", &cfg, &stop, |_| TickFlow::Continue);
         let done = Instant::now();
         (r, done.saturating_duration_since(h.join().unwrap()))
     });
@@ -312,10 +372,97 @@ fn stale_camera_frames_hold_position() {
     bridge::prepare(&c, &cfg).unwrap();
     let p0 = c.status().pose;
     let mut cams = StaleCameras { age: Duration::from_millis(cfg.stale_camera_ms + 300) };
-    let r = bridge::run(&c, &model, &mut cams, "t", &cfg, &AtomicBool::new(false), |_, _| true);
+    let r = bridge::run(&c, &model, &mut cams, "t", &cfg, &AtomicBool::new(false), |_| TickFlow::Continue);
     assert_eq!(r.stop, Some(StopReason::Finished), "{r:?}");
     assert_eq!((r.commands, r.held, r.model_calls), (0, 6, 0), "{r:?}");
     let p1 = c.status().pose;
     assert!((0..3).all(|i| (p1[i] - p0[i]).abs() < 0.01), "{p0:?} -> {p1:?}");
     sim.shutdown();
+}
+
+#[test]
+fn the_bridge_proprio_is_the_simulators() {
+    use regen_core::sim::kinematics::GRIPPER_TCP_OFFSET;
+    use regen_core::suites::{Split, Suite, TaskId};
+    let suite = Suite::Kitchen;
+    let mut flips = 0;
+    for id in 0..suite.num_tasks() {
+        let task = suite.task(TaskId(id)).unwrap();
+        for init in 0..4 {
+            let mut w = task.build_world(suite.init_state(TaskId(id), Split::Test, init).unwrap());
+            // The wrist turned through a full range: the quaternion's sign must follow the simulator's.
+            for turn in [-2.5f32, -1.2, 0.0, 1.2, 2.5] {
+                let mut s = w.state();
+                s.joints[6] = (s.joints[6] + turn).clamp(-6.0, 6.0);
+                w.set_state(&s);
+                let q = w.joints();
+                let pose = pose_to_wire(&tcp_pose(&q, GRIPPER_TCP_OFFSET));
+                let p = bridge::proprio_of(&pose, &q, w.gripper_units());
+                let rpy_quat = pose_from_wire(&pose).rot;
+                flips += (rpy_quat.dot(tcp_pose(&q, GRIPPER_TCP_OFFSET).rot) < 0.0) as usize;
+                for (k, (a, b)) in p.iter().zip(w.proprio()).enumerate() {
+                    assert!((a - b).abs() < 1e-4, "task {id} init {init} turn {turn}: [{k}] {a} vs {b}");
+                }
+            }
+        }
+    }
+    println!("bridge proprio: {flips} poses whose roll/pitch/yaw quaternion has the other sign");
+}
+
+#[test]
+fn the_next_action_starts_where_the_arm_was_reported_to_be() {
+    let (sim, c) = start(ControllerConfig::ephemeral());
+    // +x 1 mm per tick; the caller says each tick the arm only got half way.
+    let model = StubModel::new([0.02, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]);
+    let cfg = BridgeConfig { max_steps: 10, ..BridgeConfig::default() };
+    bridge::prepare(&c, &cfg).unwrap();
+    let x0 = c.status().pose[0];
+    let mut n = 0;
+    let r = bridge::run(&c, &model, &mut BlankCameras, "t", &cfg, &AtomicBool::new(false), |t| {
+        n += 1;
+        let mut p = t.target;
+        p[0] -= 0.5;
+        TickFlow::Reached(p)
+    });
+    std::thread::sleep(Duration::from_millis(100));
+    assert_eq!(r.stop, Some(StopReason::Finished), "{r:?}");
+    let dx = c.status().pose[0] - x0;
+    // Every tick but the last ends 0.5 mm short (the last one's answer comes after it moved).
+    let want = 0.5 * (n - 1) as f32 + 1.0;
+    assert!((dx - want).abs() < 0.3, "moved {dx} mm after {n} ticks, expected {want}");
+    sim.shutdown();
+}
+
+#[test]
+fn a_local_scene_stops_the_hand_at_the_table_and_says_where() {
+    use regen_core::suites::{Split, Suite, TaskId};
+    let suite = Suite::Kitchen;
+    let task = suite.task(TaskId(0)).unwrap();
+    let mut w = task.build_world(suite.init_state(TaskId(0), Split::Test, 0).unwrap());
+    let obs = Observation {
+        agentview: regen_core::data::Image::new(4, 4),
+        wrist: regen_core::data::Image::new(4, 4),
+        proprio: [0.0; 9],
+    };
+    let start = pose_to_wire(&tcp_pose(&w.joints(), 0.172));
+    // The controller's arm goes 300 mm down, through the table (z = 0 in the base frame).
+    let mut target = start;
+    target[2] -= 300.0;
+    let mut reached = start;
+    for _ in 0..12 {
+        let tick = bridge::Tick {
+            obs: &obs,
+            action: [0.0; 7],
+            executed: [0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0],
+            target,
+        };
+        let (applied, flow) = crate::xarm::camera::follow(&mut w, &tick);
+        assert!(applied.iter().all(|v| v.abs() <= 1.0), "{applied:?}");
+        let TickFlow::Reached(p) = flow else { panic!("{flow:?}") };
+        reached = p;
+    }
+    println!("local scene: hand stopped at z = {:.1} mm (asked {:.1})", reached[2], target[2]);
+    assert!(reached[2] > 0.0 && reached[2] < start[2] - 100.0, "reached {reached:?} from {start:?}");
+    let tcp = tcp_pose(&w.joints(), 0.172).pos * 1000.0;
+    assert!((tcp.z - reached[2]).abs() < 0.01, "the answer is the scene's TCP");
 }

@@ -53,7 +53,9 @@ fn nothing_outside_the_limits_leaves_the_safety_layer() {
         let gripper = wild(&mut r, 400.0, 1000.0);
         let (out, v) = s.clip(&ServoCommand { pose, gripper });
         violations += v.len();
-        held += v.iter().any(|x| matches!(x, Violation::JointLimit { .. } | Violation::JointSpeed { .. }))
+        held += v
+            .iter()
+            .any(|x| matches!(x, Violation::JointLimit { .. } | Violation::JointSpeed { kept: 0.0, .. }))
             as usize;
         assert!(out.pose.iter().all(|x| x.is_finite()), "non-finite output {out:?}");
         let p = [out.pose[0], out.pose[1], out.pose[2]];
@@ -109,6 +111,29 @@ fn each_limit_is_reported() {
     let (out, v) = s.clip(&c);
     assert!(v.is_empty(), "{v:?}");
     assert_eq!(out, c);
+}
+
+#[test]
+fn a_too_fast_joint_step_is_shortened_not_held() {
+    // 0.2 rad/s at 100 Hz: 0.002 rad per command; a 0.01 rad yaw turns the wrist ~0.01 rad.
+    let limits = SafetyLimits { max_joint_speed_rad_s: 0.2, ..SafetyLimits::default() };
+    let mut s = start(&limits);
+    let (p, q0) = (s.last().pose, s.last_joints());
+    let (out, v) =
+        s.clip(&ServoCommand { pose: [p[0], p[1], p[2], p[3], p[4], p[5] + 0.01], gripper: 850.0 });
+    let kept = match v[..] {
+        [Violation::JointSpeed { kept, step_rad, max_rad, .. }] => {
+            assert!(step_rad > max_rad, "{v:?}");
+            kept
+        }
+        _ => panic!("expected one joint-speed violation, got {v:?}"),
+    };
+    assert!(kept > 0.05 && kept < 0.5, "kept {kept}");
+    let dq = (0..7).map(|j| (s.last_joints()[j] - q0[j]).abs()).fold(0.0, f32::max);
+    assert!(dq <= s.max_joint_step() + 1e-6 && dq > 0.5 * s.max_joint_step(), "joint step {dq}");
+    let ang = rotation_angle(pose_from_wire(&p).rot, pose_from_wire(&out.pose).rot);
+    assert!((ang - kept * 0.01).abs() < 2e-4, "turned {ang} rad for {kept} of 0.01");
+    assert!(v[0].to_string().contains("shortened"), "{}", v[0]);
 }
 
 #[test]
