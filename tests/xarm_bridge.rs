@@ -137,6 +137,38 @@ fn run_chooses_the_same_first_chunk_as_eval_on_the_same_trial() {
     println!("xarm run vs eval: first chunk identical, translation kept {}", v["translation_kept"]);
 }
 
+/// Real-camera path: `--cameras pipe` reads raw frames from two commands (shell loops here;
+/// ffmpeg on a robot) and drives the simulated controller with them.
+#[test]
+fn run_with_pipe_cameras() {
+    let (_ctl, robot, ports) = start_controller();
+    let dir = tempfile::tempdir().unwrap();
+    let model = tiny_checkpoint(dir.path());
+    let cam = |c: char| {
+        format!("while true; do head -c $(({{res}}*{{res}}*3)) /dev/zero | tr '\\0' '{c}'; sleep 0.02; done")
+    };
+    let (front, wrist) = (cam('a'), cam('w'));
+    #[rustfmt::skip]
+    let args = [
+        "--json", "xarm", "run", "--model", model.to_str().unwrap(), "--task", TASK, "--robot", &robot,
+        "--report-ports", &ports, "--cameras", "pipe", "--agentview-cmd", &front, "--wrist-cmd", &wrist,
+        "--max-steps", "20",
+    ];
+    let v = json_ok(&args);
+    let r = &v["report"];
+    assert_eq!(r["stop"], "Finished", "{v}");
+    assert_eq!((r["steps"].as_u64(), r["held"].as_u64()), (Some(20), Some(0)), "{v}");
+    assert_eq!(v["cameras"], "pipe");
+    assert!(v["success"].is_null(), "no local scene, no success judgement: {v}");
+    // A missing command is bad input.
+    let m = model.to_str().unwrap();
+    let e = assert_fails(
+        &["xarm", "run", "--model", m, "--task", TASK, "--robot", &robot, "--cameras", "pipe"],
+        2,
+    );
+    assert!(e.contains("--agentview-cmd"), "{e}");
+}
+
 #[test]
 fn bad_input_is_one_error_line() {
     let dir = tempfile::tempdir().unwrap();

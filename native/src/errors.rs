@@ -60,10 +60,18 @@ pub fn report_clap(err: clap::Error) -> i32 {
             2
         }
         _ => {
+            // The message and its indented continuation (e.g. the missing arguments), not the
+            // usage block that follows the blank line.
             let text = err.render().to_string();
-            let first = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("invalid arguments");
-            let first = first.trim().strip_prefix("error:").unwrap_or(first).trim();
-            let _ = writeln!(std::io::stderr(), "error: {} (see --help)", one_line(first));
+            let msg: Vec<&str> = text
+                .lines()
+                .skip_while(|l| l.trim().is_empty())
+                .take_while(|l| !l.trim().is_empty() && !l.starts_with("Usage:"))
+                .collect();
+            let msg = msg.join(" ");
+            let msg = msg.trim().strip_prefix("error:").unwrap_or(&msg).trim();
+            let msg = if msg.is_empty() { "invalid arguments" } else { msg };
+            let _ = writeln!(std::io::stderr(), "error: {} (see --help)", one_line(msg));
             2
         }
     }

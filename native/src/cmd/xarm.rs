@@ -288,8 +288,10 @@ fn probe(a: &ProbeArgs, ui: &Ui) -> anyhow::Result<()> {
 /// Where `regen xarm run` gets its images.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum CameraKind {
-    /// Render a local kitchen scene whose arm mirrors the controller (objects simulated locally).
+    /// Render a local kitchen scene whose arm follows the controller (objects simulated locally).
     Sim,
+    /// Real cameras: `--agentview-cmd` and `--wrist-cmd` write raw RGB24 frames to stdout.
+    Pipe,
     /// Uniform grey images (a dry run of the loop; the model acts blind).
     Blank,
 }
@@ -312,6 +314,14 @@ pub struct RunArgs {
     /// Camera source.
     #[arg(long, value_enum, default_value_t = CameraKind::Sim)]
     cameras: CameraKind,
+    /// With `--cameras pipe`: a shell command writing the front camera's frames as raw RGB24,
+    /// `{res}`x`{res}` pixels each (`{res}` is replaced by the model's resolution), e.g.
+    /// `ffmpeg -loglevel error -f v4l2 -i /dev/video0 -vf scale={res}:{res} -pix_fmt rgb24 -f rawvideo -`.
+    #[arg(long, required_if_eq("cameras", "pipe"))]
+    agentview_cmd: Option<String>,
+    /// With `--cameras pipe`: the same for the wrist camera.
+    #[arg(long, required_if_eq("cameras", "pipe"))]
+    wrist_cmd: Option<String>,
     /// Control rate, Hz.
     #[arg(long, default_value_t = 15.0)]
     hz: f32,
@@ -389,6 +399,7 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
 
     use crate::xarm::bridge::{self, BlankCameras, BridgeConfig, CameraSource, TickFlow};
     use crate::xarm::camera::{SimCameras, follow};
+    use crate::xarm::pipe_camera::PipeCameras;
     use crate::xarm::safety::SafetyLimits;
 
     let (host, port) = split_robot(&a.robot)?;
@@ -441,7 +452,7 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
             (cfg.task_id, cfg.init) = (id, a.init);
             Some((task, w))
         }
-        CameraKind::Blank => None,
+        CameraKind::Pipe | CameraKind::Blank => None,
     };
     let model = crate::model_io::load_model(&a.model)?;
     let res = regen_core::wam::WorldActionModel::resolution(&model);
@@ -449,7 +460,12 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
         Some((_, w)) => Some(SimCameras::new(w.clone(), res)?),
         None => None,
     };
-    let mut blank = BlankCameras;
+    let mut other: Box<dyn CameraSource> = match (a.cameras, &a.agentview_cmd, &a.wrist_cmd) {
+        (CameraKind::Pipe, Some(front), Some(wrist)) => {
+            Box::new(PipeCameras::spawn(front, wrist, res, Duration::from_secs(10))?)
+        }
+        _ => Box::new(BlankCameras),
+    };
     let ccfg = ClientConfig {
         control_port: port,
         reports: vec![(ReportKind::Real, ports[2]), (ReportKind::Normal, ports[0])],
@@ -476,7 +492,7 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
     let norm = |a: &[f32; 7]| f64::from(Action(*a).clamped()[..3].iter().map(|v| v * v).sum::<f32>().sqrt());
     let cameras: &mut dyn CameraSource = match sim_cameras.as_mut() {
         Some(c) => c,
-        None => &mut blank,
+        None => other.as_mut(),
     };
     let report = bridge::run(&client, &model, cameras, &a.task, &cfg, stop, |tick| {
         pb.inc(1);

@@ -11,7 +11,9 @@
 //! - [`safety`]: [`Safety`](safety::Safety), the workspace box, step, speed and joint limits every
 //!   servo command passes.
 //! - [`bridge`]: the policy loop (15 Hz, chunked re-planning, servo interpolation, watchdog).
-//! - [`camera`]: [`SimCameras`](camera::SimCameras), images of a local scene mirroring the arm.
+//! - [`camera`]: [`SimCameras`](camera::SimCameras), images of a local scene following the arm.
+//! - [`pipe_camera`]: [`PipeCameras`](pipe_camera::PipeCameras), real cameras through frame-writing
+//!   commands (e.g. ffmpeg).
 //! - [`record`]: episodes in the demonstrations' MCAP schema, the scripted expert driving the arm.
 //!
 //! This is a library module inside the CLI crate; the `regen xarm` commands use part of it and
@@ -26,6 +28,7 @@ pub mod client;
 pub mod codec;
 pub mod controller;
 pub mod error;
+pub mod pipe_camera;
 pub mod pose;
 pub mod record;
 pub mod safety;

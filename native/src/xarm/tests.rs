@@ -1,8 +1,9 @@
 //! Tests of the bridge: codec round trips and fuzzing, our client against the simulated
-//! controller in-process, the safety layer, and the policy loop's watchdog.
+//! controller in-process, the safety layer, the policy loop's watchdog, and the pipe cameras.
 
 mod bridge;
 mod codec;
 mod fuzz;
 mod loopback;
+mod pipe_camera;
 mod safety;
