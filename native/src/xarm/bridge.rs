@@ -453,7 +453,7 @@ pub fn run(
         }
         let Some(action) = chunk.pop() else { continue };
         let from = safety.last().pose;
-        let target = action_target(&reached.take().unwrap_or(from), &action);
+        let target = action_target(&reached.unwrap_or(from), &action);
         let want_gripper = if action[6] > 0.0 { GRIPPER_CLOSED } else { GRIPPER_OPEN };
         // Substeps are timed from now if the tick started late (e.g. after a model call).
         let tick_start = next_tick.max(Instant::now());
@@ -514,6 +514,7 @@ pub fn run(
             continue;
         }
         executed_ticks += 1;
+        reached = None;
         let last = safety.last().pose;
         let executed = executed_action(&from, &last, action[6]);
         match on_tick(&Tick { obs: &obs, action, executed, target: last }) {
