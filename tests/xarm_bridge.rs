@@ -63,6 +63,57 @@ fn record_drives_the_sim_controller_and_writes_demo_mcap() {
     assert!(e.steps.iter().all(|s| s.action.iter().all(|a| a.is_finite() && a.abs() <= 1.0)));
 }
 
+/// Keyboard teleoperation through the bridge: keys on stdin (a pipe here, a terminal for a
+/// person) move the arm down in the local kitchen scene; Enter ends the episode, which is written
+/// in the demonstrations' schema with the executed actions and the scene's states.
+#[test]
+fn record_with_keyboard_teleoperation() {
+    use std::io::Write;
+    use std::process::Stdio;
+    let (_ctl, robot, ports) = start_controller();
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("teleop");
+    #[rustfmt::skip]
+    let args = [
+        "--json", "xarm", "record", "--teleop", "--robot", &robot, "--report-ports", &ports, "--task", TASK,
+        "--out", out.to_str().unwrap(), "--res", "32", "--max-steps", "200",
+    ];
+    let mut child = common::command(&args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut keys = child.stdin.take().unwrap();
+    // Once the arm is at the start posture the prompt appears: then down for ~1 s, and Enter.
+    let mut err = std::io::BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    while !line.starts_with("episode 0:") {
+        line.clear();
+        let n = std::io::BufRead::read_line(&mut err, &mut line).unwrap();
+        assert!(n > 0, "regen xarm record ended before its prompt");
+    }
+    std::thread::spawn(move || std::io::copy(&mut err, &mut std::io::sink()));
+    for _ in 0..15 {
+        keys.write_all(b"f").unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(66));
+    }
+    keys.write_all(b"\n").unwrap();
+    let output = child.wait_with_output().unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let ep = &v[0];
+    assert_eq!(ep["stop"], "Finished", "{v}");
+    let e = read_episode(&fs::read(ep["file"].as_str().unwrap()).unwrap()).unwrap();
+    assert_eq!((e.meta.source, e.meta.task), (Source::Demo, 0));
+    assert!(!e.meta.success, "pressing down does not put the carrot in the bowl");
+    assert!(e.steps.iter().all(|s| s.state.is_some()) && e.init_state.is_some());
+    let down: f32 = e.steps.iter().map(|s| s.action[2].min(0.0)).sum();
+    println!("teleop: {} steps, summed downward action {down:.2}", e.steps.len());
+    assert!(down < -1.5, "the f presses moved the arm down: {down}");
+    assert!(e.steps.iter().all(|s| s.action[6] == -1.0), "gripper stayed open");
+}
+
 #[test]
 fn run_an_untrained_model_against_the_sim_controller() {
     let (_ctl, robot, ports) = start_controller();

@@ -13,7 +13,7 @@ use regen_core::data::{Episode, read_episode};
 use regen_core::wam::{CandleWam, CheckpointConfig};
 
 use crate::errors::BadInput;
-use crate::files::AtomicFile;
+pub use crate::files::write_atomic;
 
 /// File stem of the model inside a run folder.
 pub const RUN_MODEL: &str = "model";
@@ -80,14 +80,6 @@ pub fn load_model_on(arg: &Path, device: &Device) -> anyhow::Result<CandleWam> {
 pub fn save_model(model: &CandleWam, dir: &Path, stem: &str) -> anyhow::Result<()> {
     write_atomic(&dir.join(format!("{stem}.safetensors")), &model.to_bytes()?)?;
     write_atomic(&dir.join(format!("{stem}.json")), model.config_json()?.as_bytes())
-}
-
-/// Writes `bytes` to `path` through a temporary file and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    use std::io::Write;
-    let mut f = AtomicFile::create(path)?;
-    f.writer().write_all(bytes).with_context(|| format!("cannot write {}", path.display()))?;
-    f.commit()
 }
 
 /// Every `.mcap` file under `dir` (recursively), sorted by path.

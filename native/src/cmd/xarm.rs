@@ -10,6 +10,7 @@ use clap::{Args, Subcommand};
 use serde::Serialize;
 
 use crate::errors::BadInput;
+use crate::files::write_atomic;
 use crate::ui::Ui;
 use crate::xarm::client::{ArmStatus, ClientConfig, XarmClient};
 use crate::xarm::codec::report::ReportKind;
@@ -585,6 +586,20 @@ pub struct RecordArgs {
     /// Output folder (episode_NNNN.mcap files).
     #[arg(long)]
     out: std::path::PathBuf,
+    /// Drive the arm from the keyboard (keys in `native/src/xarm/teleop.rs`: w/s a/d r/f move,
+    /// q/e yaw, space gripper, Enter done, x failed) instead of the kitchen scripted expert.
+    #[arg(long)]
+    teleop: bool,
+    /// Camera source: `sim` (a local kitchen scene following the arm) or, with `--teleop`,
+    /// `pipe` (real cameras, see `regen xarm run --help`).
+    #[arg(long, value_enum, default_value_t = CameraKind::Sim)]
+    cameras: CameraKind,
+    /// With `--cameras pipe`: the front camera's frame-writing command.
+    #[arg(long, required_if_eq("cameras", "pipe"))]
+    agentview_cmd: Option<String>,
+    /// With `--cameras pipe`: the wrist camera's frame-writing command.
+    #[arg(long, required_if_eq("cameras", "pipe"))]
+    wrist_cmd: Option<String>,
     /// Episodes to record (train-split init states from `--init` on).
     #[arg(long, default_value_t = 1)]
     episodes: usize,
@@ -625,10 +640,12 @@ fn record(a: &RecordArgs, ui: &Ui) -> anyhow::Result<()> {
 
     use regen_core::suites::{Split, Suite, TaskId};
 
-    use crate::xarm::bridge::{self, BridgeConfig};
+    use crate::xarm::bridge::{self, BridgeConfig, CameraSource};
     use crate::xarm::camera::SimCameras;
-    use crate::xarm::record::{ExpertPolicy, record_episode};
+    use crate::xarm::pipe_camera::PipeCameras;
+    use crate::xarm::record::{Demonstrator, ExpertPolicy, record_episode};
     use crate::xarm::safety::SafetyLimits;
+    use crate::xarm::teleop::KeyboardTeleop;
 
     let (host, port) = split_robot(&a.robot)?;
     let ports = report_ports(&a.report_ports)?;
@@ -642,11 +659,28 @@ fn record(a: &RecordArgs, ui: &Ui) -> anyhow::Result<()> {
     if !(a.noise.is_finite() && a.noise >= 0.0) {
         return Err(BadInput("--noise must be a non-negative number".into()).into());
     }
+    let scene = match (a.cameras, a.teleop) {
+        (CameraKind::Sim, _) => true,
+        (CameraKind::Pipe, true) => false,
+        _ => {
+            return Err(BadInput(
+                "--cameras: the scripted expert needs `sim`; with --teleop use `sim` or `pipe`".into(),
+            )
+            .into());
+        }
+    };
     let limits = SafetyLimits { max_speed_mm_s: a.max_speed, ..SafetyLimits::default() };
     limits.validate().map_err(|e| BadInput(format!("safety limits: {e}")))?;
     let cfg = BridgeConfig { max_steps: a.max_steps, limits, ..BridgeConfig::default() };
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let task = suite.task(TaskId(id))?;
+    let mut pipe = match (&a.agentview_cmd, &a.wrist_cmd) {
+        (Some(front), Some(wrist)) if !scene => {
+            Some(PipeCameras::spawn(front, wrist, a.res, Duration::from_secs(10))?)
+        }
+        _ => None,
+    };
+    let keyboard = a.teleop.then(|| KeyboardTeleop::stdin(a.res));
     let ccfg = ClientConfig {
         control_port: port,
         reports: vec![(ReportKind::Real, ports[2]), (ReportKind::Normal, ports[0])],
@@ -657,20 +691,45 @@ fn record(a: &RecordArgs, ui: &Ui) -> anyhow::Result<()> {
     let mut done = Vec::new();
     for e in 0..a.episodes {
         let index = a.init + e;
-        let init = suite.init_state(TaskId(id), Split::Train, index)?;
-        let world = Rc::new(RefCell::new(task.build_world(init)));
-        let q = world.borrow().joints();
-        move_to(&client, q, cfg.limits.tcp_offset_mm)?;
+        let world = if scene {
+            let init = suite.init_state(TaskId(id), Split::Train, index)?;
+            let world = Rc::new(RefCell::new(task.build_world(init)));
+            let q = world.borrow().joints();
+            move_to(&client, q, cfg.limits.tcp_offset_mm)?;
+            Some(world)
+        } else {
+            None
+        };
         bridge::prepare(&client, &cfg)?;
-        let mut cameras = SimCameras::new(world.clone(), a.res)?;
-        let expert =
-            ExpertPolicy::new(&task, world.clone(), a.seed.wrapping_add(index as u64), a.noise, a.res);
-        let rec =
-            record_episode(&client, &task, world, Some(index as u64), &mut cameras, &cfg, &expert, stop);
+        let mut sim_cameras = match &world {
+            Some(w) => Some(SimCameras::new(w.clone(), a.res)?),
+            None => None,
+        };
+        let cameras: &mut dyn CameraSource = match (sim_cameras.as_mut(), pipe.as_mut()) {
+            (Some(c), _) => c,
+            (None, Some(p)) => p,
+            (None, None) => anyhow::bail!("no camera source"),
+        };
+        let expert;
+        let demonstrator: &dyn Demonstrator = match (&keyboard, &world) {
+            (Some(k), _) => {
+                k.reset();
+                // The operator's prompt goes to stderr even with --json (stdout is the result).
+                eprintln!("episode {index}: w/s a/d r/f move, q/e yaw, space gripper, Enter done, x failed");
+                k
+            }
+            (None, Some(w)) => {
+                expert =
+                    ExpertPolicy::new(&task, w.clone(), a.seed.wrapping_add(index as u64), a.noise, a.res);
+                &expert
+            }
+            (None, None) => anyhow::bail!("the scripted expert needs a local scene"),
+        };
+        let init_id = world.is_some().then_some(index as u64);
+        let rec = record_episode(&client, &task, world, init_id, cameras, &cfg, demonstrator, stop);
         let _ = client.set_state(4);
         let path = a.out.join(format!("episode_{index:04}.mcap"));
-        std::fs::write(&path, regen_core::data::episode_to_bytes(&rec.episode)?)
-            .with_context(|| format!("writing {}", path.display()))?;
+        write_atomic(&path, &regen_core::data::episode_to_bytes(&rec.episode)?)?;
         let r = RecordedEpisode {
             file: path.display().to_string(),
             init: index,

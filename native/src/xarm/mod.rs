@@ -14,7 +14,8 @@
 //! - [`camera`]: [`SimCameras`](camera::SimCameras), images of a local scene following the arm.
 //! - [`pipe_camera`]: [`PipeCameras`](pipe_camera::PipeCameras), real cameras through frame-writing
 //!   commands (e.g. ffmpeg).
-//! - [`record`]: episodes in the demonstrations' MCAP schema, the scripted expert driving the arm.
+//! - [`record`]: episodes in the demonstrations' MCAP schema, the scripted expert or a person
+//!   ([`teleop`], keyboard) driving the arm.
 //!
 //! This is a library module inside the CLI crate; the `regen xarm` commands use part of it and
 //! the policy loop (the second half of the bridge) will use the rest, hence the `dead_code`
@@ -32,6 +33,7 @@ pub mod pipe_camera;
 pub mod pose;
 pub mod record;
 pub mod safety;
+pub mod teleop;
 
 #[cfg(test)]
 mod tests;

@@ -1,17 +1,21 @@
-//! Recording episodes through the bridge: the kitchen suite's scripted expert drives a controller
-//! (the simulated one, or a real arm) through the same loop, safety layer and watchdog as a
-//! policy, and every 15 Hz tick becomes a [`Step`] of an [`Episode`] in the demonstrations' MCAP
-//! schema ([`episode_to_bytes`](regen_core::data::episode_to_bytes)).
+//! Recording episodes through the bridge: a [`Demonstrator`] (the kitchen suite's scripted expert,
+//! or [keyboard teleoperation](super::teleop::KeyboardTeleop)) drives a controller (the simulated
+//! one, or a real arm) through the same loop, safety layer and watchdog as a policy, and every
+//! 15 Hz tick becomes a [`Step`] of an [`Episode`] in the demonstrations' MCAP schema
+//! ([`episode_to_bytes`](regen_core::data::episode_to_bytes)).
 //!
-//! As with [`SimCameras`](super::camera::SimCameras), the objects live in a local [`World`]
-//! whose arm is snapped to the controller's reported joints before each observation; the expert
-//! plans from that world and the world is advanced with each executed action.
+//! With a local scene (as for [`SimCameras`](super::camera::SimCameras)) the objects live in a
+//! [`World`] that follows the arm ([`follow`]); the expert plans from it, the step records the
+//! action the scene applied and its state, and the task's predicate decides success. Without one
+//! (real cameras) a step records the executed action and no state, and success is what the
+//! operator says at the end (Enter or `x`).
 
 use std::cell::RefCell;
 use std::rc::Rc;
 use std::sync::atomic::AtomicBool;
 
 use regen_core::data::{Episode, EpisodeMeta, Observation, Source, Step};
+use regen_core::sim::Action;
 use regen_core::sim::world::World;
 use regen_core::suites::{Expert, Task};
 use regen_core::wam::{PredictOptions, Prediction, WorldActionModel};
@@ -68,6 +72,25 @@ impl WorldActionModel for ExpertPolicy {
     }
 }
 
+/// Who drives the arm while recording.
+pub trait Demonstrator: WorldActionModel {
+    /// `Some(success as the demonstrator sees it)` once it is done; the episode then ends.
+    fn finished(&self) -> Option<bool>;
+}
+
+impl Demonstrator for ExpertPolicy {
+    /// The expert does not judge: done means its plan ran out (a scene's predicate decides).
+    fn finished(&self) -> Option<bool> {
+        self.done().then_some(false)
+    }
+}
+
+impl Demonstrator for super::teleop::KeyboardTeleop {
+    fn finished(&self) -> Option<bool> {
+        super::teleop::KeyboardTeleop::finished(self)
+    }
+}
+
 /// One recorded episode and the loop's report.
 pub struct Recording {
     /// The episode (suite "kitchen", source demo, 15 Hz).
@@ -76,30 +99,47 @@ pub struct Recording {
     pub report: BridgeReport,
 }
 
-/// Records one episode: the expert of `task` on `world` drives the prepared arm (see
-/// [`bridge::prepare`]) until the task succeeds, the expert is done, or `cfg.max_steps`.
+/// Records one episode: `demonstrator` drives the prepared arm (see [`bridge::prepare`]) until it
+/// is done, the task succeeds in `scene` (when there is one), or `cfg.max_steps`.
 #[allow(clippy::too_many_arguments)]
 pub fn record_episode(
     client: &XarmClient,
     task: &Task,
-    world: Rc<RefCell<World>>,
+    scene: Option<Rc<RefCell<World>>>,
     init_id: Option<u64>,
     cameras: &mut dyn CameraSource,
     cfg: &BridgeConfig,
-    expert: &ExpertPolicy,
+    demonstrator: &dyn Demonstrator,
     stop: &AtomicBool,
 ) -> Recording {
-    let init_state = world.borrow().state();
+    let init_state = scene.as_ref().map(|w| w.borrow().state());
     let mut steps = Vec::new();
     let mut success = false;
-    let report = bridge::run(client, expert, cameras, task.instruction, cfg, stop, |tick| {
-        // The episode records what the scene executed (the expert's action after the safety layer).
-        let mut w = world.borrow_mut();
-        let state = w.state();
-        let (applied, flow) = follow(&mut w, tick);
-        steps.push(Step { obs: tick.obs.clone(), action: applied, value: None, state: Some(state) });
-        success = task.success(&w);
-        if success || expert.done() { TickFlow::Stop } else { flow }
+    let report = bridge::run(client, demonstrator, cameras, task.instruction, cfg, stop, |tick| {
+        let mut flow = TickFlow::Continue;
+        let (action, state) = match &scene {
+            // The episode records what the scene executed (the action after the safety layer).
+            Some(w) => {
+                let mut w = w.borrow_mut();
+                let state = w.state();
+                let (applied, f) = follow(&mut w, tick);
+                success = task.success(&w);
+                flow = f;
+                (applied, Some(state))
+            }
+            None => (Action(tick.executed).clamped(), None),
+        };
+        steps.push(Step { obs: tick.obs.clone(), action, value: None, state });
+        match demonstrator.finished() {
+            Some(claim) => {
+                if scene.is_none() {
+                    success = claim;
+                }
+                TickFlow::Stop
+            }
+            None if success => TickFlow::Stop,
+            None => flow,
+        }
     });
     let meta = EpisodeMeta {
         instruction: task.instruction.to_string(),
@@ -111,5 +151,5 @@ pub fn record_episode(
         success,
         control_hz: cfg.hz,
     };
-    Recording { episode: Episode { meta, init_state: Some(init_state), steps }, report }
+    Recording { episode: Episode { meta, init_state, steps }, report }
 }

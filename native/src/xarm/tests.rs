@@ -1,5 +1,5 @@
 //! Tests of the bridge: codec round trips and fuzzing, our client against the simulated
-//! controller in-process, the safety layer, the policy loop's watchdog, and the pipe cameras.
+//! controller in-process, the safety layer, the policy loop's watchdog, the pipe cameras and keyboard teleoperation.
 
 mod bridge;
 mod codec;
@@ -7,3 +7,4 @@ mod fuzz;
 mod loopback;
 mod pipe_camera;
 mod safety;
+mod teleop;
