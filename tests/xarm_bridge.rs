@@ -243,4 +243,12 @@ fn bad_input_is_one_error_line() {
         2,
     );
     assert!(e.contains("not a kitchen task"), "{e}");
+    // The scripted expert needs the local scene; real cameras need a person at the keyboard.
+    #[rustfmt::skip]
+    let e = assert_fails(
+        &["xarm", "record", "--robot", "127.0.0.1:1", "--task", TASK, "--out", out.to_str().unwrap(),
+          "--cameras", "pipe", "--agentview-cmd", "true", "--wrist-cmd", "true"],
+        2,
+    );
+    assert!(e.contains("--cameras") && e.contains("--teleop"), "{e}");
 }
