@@ -452,6 +452,8 @@ pub fn run(
             }
         }
         let Some(action) = chunk.pop() else { continue };
+        // Joint-speed checks start from where the controller's arm is, not where our IK put it.
+        safety.sync_joints(&status.joints);
         let from = safety.last().pose;
         let target = action_target(&reached.unwrap_or(from), &action);
         let want_gripper = if action[6] > 0.0 { GRIPPER_CLOSED } else { GRIPPER_OPEN };

@@ -206,7 +206,8 @@ impl Safety {
             return Err(format!("start joints {joints:?} are within the margin of the joint limits"));
         }
         let gripper = if gripper.is_finite() { gripper.clamp(0.0, 850.0) } else { 850.0 };
-        let ik = IkSolver { rest_gain: 0.0, ..IkSolver::default() };
+        // The simulated controller's tracking settings, so that its joint steps are the ones checked.
+        let ik = IkSolver { rest_gain: 0.0, pos_tol: 1e-5, rot_tol: 1e-4, ..IkSolver::default() };
         Ok(Safety { limits, period_s, last: ServoCommand { pose, gripper }, last_joints: joints, ik })
     }
 
@@ -223,6 +224,15 @@ impl Safety {
     /// The IK joints of the last command.
     pub fn last_joints(&self) -> [f32; 7] {
         self.last_joints
+    }
+
+    /// Takes the arm's measured joints as the reference of the next joint-speed check (a 7-joint
+    /// arm reaches one TCP pose with many elbow positions, so the controller's own IK may have
+    /// drifted from ours). Ignored unless finite and inside the joint limits with the margin.
+    pub fn sync_joints(&mut self, joints: &[f32; 7]) {
+        if self.limits.joints_ok(joints) {
+            self.last_joints = *joints;
+        }
     }
 
     /// The largest translation per command, mm.
