@@ -297,6 +297,15 @@ pub enum CameraKind {
     Blank,
 }
 
+/// `regen xarm run --servo`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ServoArg {
+    /// Joint targets from the bridge's IK.
+    Joint,
+    /// TCP targets, solved by the controller.
+    Cartesian,
+}
+
 /// `regen xarm run` flags.
 #[derive(Debug, Args)]
 pub struct RunArgs {
@@ -329,6 +338,10 @@ pub struct RunArgs {
     /// Servo commands per control tick.
     #[arg(long, default_value_t = 7)]
     substeps: usize,
+    /// What the servo commands carry: `joint` (our IK, checked by the safety layer; MOVE_SERVOJ)
+    /// or `cartesian` (the TCP pose, the controller's IK; MOVE_SERVO_CART).
+    #[arg(long, value_enum, default_value_t = ServoArg::Joint)]
+    servo: ServoArg,
     /// Control ticks before the run ends.
     #[arg(long, default_value_t = 300)]
     max_steps: usize,
@@ -427,6 +440,10 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
     let mut cfg = BridgeConfig {
         hz: a.hz,
         substeps: a.substeps,
+        servo: match a.servo {
+            ServoArg::Joint => crate::xarm::bridge::ServoTarget::Joints,
+            ServoArg::Cartesian => crate::xarm::bridge::ServoTarget::Cartesian,
+        },
         max_steps: a.max_steps,
         steps: a.steps,
         seed: a.seed,
@@ -621,6 +638,9 @@ pub struct RecordArgs {
     /// Largest TCP speed, mm/s.
     #[arg(long, default_value_t = 250.0)]
     max_speed: f32,
+    /// Log safety violations and holds on stderr.
+    #[arg(long)]
+    verbose: bool,
 }
 
 #[derive(Serialize)]
@@ -632,6 +652,7 @@ struct RecordedEpisode {
     loop_hz: f64,
     stop: Option<crate::xarm::bridge::StopReason>,
     violations: usize,
+    violation_samples: Vec<String>,
 }
 
 fn record(a: &RecordArgs, ui: &Ui) -> anyhow::Result<()> {
@@ -671,7 +692,7 @@ fn record(a: &RecordArgs, ui: &Ui) -> anyhow::Result<()> {
     };
     let limits = SafetyLimits { max_speed_mm_s: a.max_speed, ..SafetyLimits::default() };
     limits.validate().map_err(|e| BadInput(format!("safety limits: {e}")))?;
-    let cfg = BridgeConfig { max_steps: a.max_steps, limits, ..BridgeConfig::default() };
+    let cfg = BridgeConfig { max_steps: a.max_steps, limits, verbose: a.verbose, ..BridgeConfig::default() };
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let task = suite.task(TaskId(id))?;
     let mut pipe = match (&a.agentview_cmd, &a.wrist_cmd) {
@@ -738,6 +759,7 @@ fn record(a: &RecordArgs, ui: &Ui) -> anyhow::Result<()> {
             loop_hz: rec.report.loop_hz,
             stop: rec.report.stop.clone(),
             violations: rec.report.violations,
+            violation_samples: rec.report.violation_samples.clone(),
         };
         ui.line(
             None,

@@ -14,8 +14,12 @@
 //!    seeds trial `init` of task `task_id`, so a run against a simulated scene can be compared
 //!    with the evaluator trial by trial;
 //! 4. the action becomes a TCP target (delta in the base frame, scaled by [`POS_SCALE`] and
-//!    [`ROT_SCALE`]) that is interpolated into `substeps` servo-cartesian commands (mode 1), each
-//!    through [`Safety::clip`], with the watchdog checked before every send;
+//!    [`ROT_SCALE`]) that is interpolated into `substeps` servo commands (mode 1), each through
+//!    [`Safety::clip`], with the watchdog checked before every send. [`ServoTarget::Joints`]
+//!    sends the safety layer's own IK solution (MOVE_SERVOJ), so the joint limits and speeds it
+//!    checked are exactly what the arm does; [`ServoTarget::Cartesian`] sends the TCP pose
+//!    (MOVE_SERVO_CART) and leaves the IK to the controller, whose solution can differ from ours
+//!    near a singularity (a 7-joint arm reaches a pose with many elbow positions);
 //! 5. the gripper is driven open/closed by the sign of the gripper action;
 //! 6. the caller's `on_tick` sees the observation, the model's action, the action the arm
 //!    actually executed (the motion from the tick's start target to the last target the safety
@@ -93,6 +97,15 @@ impl CameraSource for BlankCameras {
     }
 }
 
+/// What the servo commands carry.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum ServoTarget {
+    /// Joint angles from the safety layer's IK (MOVE_SERVOJ).
+    Joints,
+    /// The TCP pose, solved by the controller (MOVE_SERVO_CART).
+    Cartesian,
+}
+
 /// How the loop runs.
 #[derive(Clone, Debug, Serialize)]
 pub struct BridgeConfig {
@@ -100,6 +113,8 @@ pub struct BridgeConfig {
     pub hz: f32,
     /// Servo commands per control tick (15 Hz × 7 ≈ 105 Hz).
     pub substeps: usize,
+    /// Joint or TCP servo commands.
+    pub servo: ServoTarget,
     /// Control ticks before the run ends.
     pub max_steps: usize,
     /// A report older than this holds position, ms.
@@ -133,6 +148,7 @@ impl Default for BridgeConfig {
         BridgeConfig {
             hz: 15.0,
             substeps: 7,
+            servo: ServoTarget::Joints,
             max_steps: 300,
             stale_state_ms: 100,
             lost_state_ms: 1000,
@@ -452,8 +468,17 @@ pub fn run(
             }
         }
         let Some(action) = chunk.pop() else { continue };
-        // Joint-speed checks start from where the controller's arm is, not where our IK put it.
-        safety.sync_joints(&status.joints);
+        // With TCP targets the controller solves the IK itself and its elbow can drift from ours:
+        // joint-speed checks then start from its reported joints (only from a report that is
+        // newer than the last command; an older one would send the arm back on a hold).
+        let fresh = match (status.updated, last_send) {
+            (Some(u), Some(s)) => u > s,
+            (Some(_), None) => true,
+            _ => false,
+        };
+        if cfg.servo == ServoTarget::Cartesian && fresh {
+            safety.sync_joints(&status.joints);
+        }
         let from = safety.last().pose;
         let target = action_target(&reached.unwrap_or(from), &action);
         let want_gripper = if action[6] > 0.0 { GRIPPER_CLOSED } else { GRIPPER_OPEN };
@@ -481,7 +506,11 @@ pub fn run(
             }
             let t0 = Instant::now();
             last_send = Some(t0);
-            if let Err(e) = client.servo_cartesian(cmd.pose, false) {
+            let result = match cfg.servo {
+                ServoTarget::Joints => client.servo_joints(safety.last_joints()),
+                ServoTarget::Cartesian => client.servo_cartesian(cmd.pose, false),
+            };
+            if let Err(e) = result {
                 fault_seen = Some(Instant::now());
                 reason = match e {
                     XarmError::Controller(c) => StopReason::ControllerError(c.code()),

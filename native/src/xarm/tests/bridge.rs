@@ -11,7 +11,7 @@ use regen_core::data::Observation;
 use regen_core::wam::{CHUNK, PredictOptions, Prediction, WorldActionModel};
 
 use crate::xarm::bridge::{
-    self, BlankCameras, BridgeConfig, BridgeReport, CameraSource, StopReason, TickFlow,
+    self, BlankCameras, BridgeConfig, BridgeReport, CameraSource, ServoTarget, StopReason, TickFlow,
 };
 use crate::xarm::client::{ClientConfig, XarmClient};
 use crate::xarm::codec::report::ReportKind;
@@ -108,10 +108,19 @@ fn run_with_fault(
 
 #[test]
 fn the_loop_runs_at_15_hz_and_moves_as_commanded() {
+    runs_at_15_hz_and_moves_as_commanded(ServoTarget::Joints);
+}
+
+#[test]
+fn the_loop_moves_as_commanded_with_cartesian_servo_commands() {
+    runs_at_15_hz_and_moves_as_commanded(ServoTarget::Cartesian);
+}
+
+fn runs_at_15_hz_and_moves_as_commanded(servo: ServoTarget) {
     let (sim, c) = start(ControllerConfig::ephemeral());
     // +x at 0.02 of POS_SCALE (0.05 m): 1 mm per step.
     let model = StubModel::new([0.02, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0]);
-    let cfg = BridgeConfig { max_steps: 45, ..BridgeConfig::default() };
+    let cfg = BridgeConfig { max_steps: 45, servo, ..BridgeConfig::default() };
     bridge::prepare(&c, &cfg).unwrap();
     let x0 = c.status().pose[0];
     let r = bridge::run(&c, &model, &mut BlankCameras, "t", &cfg, &AtomicBool::new(false), |_| {
