@@ -172,6 +172,22 @@ impl WamConfig {
         (2 * n + 2) + (self.chunk + 2 * n + 2)
     }
 
+    /// Floating-point operations (2 per multiply-add) of the transformer's matrix products for one
+    /// sample and one forward pass: every linear layer and both attention products. Element-wise work
+    /// is not counted (it is a few percent). A training step costs 3x this per sample (the backward
+    /// pass computes two products per forward product).
+    pub fn forward_flops(&self) -> f64 {
+        let (d, s, m) = (self.d_model as f64, self.sequence_len() as f64, (self.d_model * self.mlp_ratio) as f64);
+        let n = self.tokens_per_camera() as f64;
+        let td = self.token_dim() as f64;
+        let per_block = s * (d * 3.0 * d + d * d + 2.0 * d * m) + 2.0 * s * s * d;
+        let time = (self.time_freq_dim as f64) * d + d * d;
+        let cond = self.text.dim as f64 * d + d * (6 * self.layers + 2) as f64 * d;
+        let embed = 2.0 * n * td * d * 2.0 + 2.0 * PROPRIO_DIM as f64 * d + self.chunk as f64 * 7.0 * d + d;
+        let heads = self.chunk as f64 * d * 7.0 + 2.0 * n * d * td + d * PROPRIO_DIM as f64 + d;
+        2.0 * (self.layers as f64 * per_block + time + cond + embed + heads)
+    }
+
     /// Per-entry weights of the flat target vector such that `sum(w * err^2)` over a batch of `b`
     /// equals the weighted mean of the per-part mean squared errors.
     pub fn loss_entry_weights(&self, b: usize) -> Vec<f32> {

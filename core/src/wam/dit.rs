@@ -19,6 +19,7 @@ use candle_nn::{Init, Linear, VarBuilder};
 use rand::Rng;
 
 use super::config::WamConfig;
+use super::fused::{self, composed};
 use super::lora::LoraAdapter;
 use super::ops;
 use super::{ACTION_DIM, PROPRIO_DIM};
@@ -105,7 +106,19 @@ pub(crate) struct Lin {
 }
 
 impl Lin {
+    /// `x W^T + b` over the last dimension. Inputs of rank 3 and more are flattened to one
+    /// `[rows, in]` matrix first, so the forward pass and both backward products (input and weight
+    /// gradients) are single large GEMMs, instead of one per sample plus a reduction of per-sample
+    /// weight gradients.
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let dims = x.dims();
+        if dims.len() > 2 {
+            let rows = dims[..dims.len() - 1].iter().product::<usize>();
+            let y = self.forward(&x.reshape((rows, dims[dims.len() - 1]))?)?;
+            let mut out = dims.to_vec();
+            *out.last_mut().unwrap_or(&mut 0) = y.dim(1)?;
+            return Ok(y.reshape(out)?);
+        }
         let y = self.inner.forward(x)?;
         match &self.lora {
             None => Ok(y),
@@ -153,22 +166,24 @@ impl Block {
         })
     }
 
-    /// `m` = `[B, 6, d]`: shift, scale, gate of attention then of the MLP.
-    fn forward(&self, x: &Tensor, m: &Tensor) -> Result<Tensor> {
-        let (b, s, d) = x.dims3()?;
-        let (h, dh) = (self.heads, d / self.heads);
+    /// `m` = `[B, 6, d]`: shift, scale, gate of attention then of the MLP. `fused` picks the fused
+    /// CPU kernels ([`super::fused`]) over their composed candle forms (same function).
+    fn forward(&self, x: &Tensor, m: &Tensor, fused: bool) -> Result<Tensor> {
         let part = |i: usize| m.narrow(1, i, 1);
-        let y = modulate(&ops::layer_norm(x, 1e-6)?, &part(0)?, &part(1)?)?;
-        let qkv = self.qkv.forward(&y)?.reshape((b, s, 3, h, dh))?.permute((2, 0, 3, 1, 4))?;
-        let q = (qkv.get(0)?.contiguous()? * (1.0 / (dh as f64).sqrt()))?;
-        let k = qkv.get(1)?.contiguous()?;
-        let v = qkv.get(2)?.contiguous()?;
-        let att = ops::softmax_last_dim(&q.matmul(&k.t()?)?)?;
-        let y = att.matmul(&v)?.transpose(1, 2)?.reshape((b, s, d))?;
-        let x = (x + self.proj.forward(&y)?.broadcast_mul(&part(2)?)?)?;
-        let y = modulate(&ops::layer_norm(&x, 1e-6)?, &part(3)?, &part(4)?)?;
+        if fused {
+            let y = fused::ln_modulate(x, &part(0)?, &part(1)?, LN_EPS)?;
+            let y = fused::attention(&self.qkv.forward(&y)?, self.heads)?;
+            let x = fused::gated_add(x, &self.proj.forward(&y)?, &part(2)?)?;
+            let y = fused::ln_modulate(&x, &part(3)?, &part(4)?, LN_EPS)?;
+            let y = self.fc2.forward(&fused::silu(&self.fc1.forward(&y)?)?)?;
+            return fused::gated_add(&x, &y, &part(5)?);
+        }
+        let y = composed::ln_modulate(x, &part(0)?, &part(1)?, LN_EPS)?;
+        let y = composed::attention(&self.qkv.forward(&y)?, self.heads)?;
+        let x = composed::gated_add(x, &self.proj.forward(&y)?, &part(2)?)?;
+        let y = composed::ln_modulate(&x, &part(3)?, &part(4)?, LN_EPS)?;
         let y = self.fc2.forward(&ops::silu(&self.fc1.forward(&y)?)?)?;
-        Ok((&x + y.broadcast_mul(&part(5)?)?)?)
+        composed::gated_add(&x, &y, &part(5)?)
     }
 }
 
@@ -178,15 +193,14 @@ impl Block {
     }
 }
 
-/// `x * (1 + scale) + shift`, with `shift`/`scale` `[B, 1, d]`.
-fn modulate(x: &Tensor, shift: &Tensor, scale: &Tensor) -> Result<Tensor> {
-    Ok(x.broadcast_mul(&(scale + 1.0)?)?.broadcast_add(shift)?)
-}
+/// The epsilon of every layer norm of the transformer.
+const LN_EPS: f32 = 1e-6;
 
 /// The flow-matching transformer (see the module docs).
 #[derive(Clone, Debug)]
 pub struct Dit {
     layout: TargetLayout,
+    fused: bool,
     d: usize,
     freqs: Tensor,
     time1: Lin,
@@ -223,6 +237,7 @@ impl Dit {
         let out_std = 0.02;
         Ok(Dit {
             layout,
+            fused: true,
             d,
             freqs: Tensor::from_vec(freqs, (1, half), vb.device())?,
             time1: linear(&vb, 2 * half, d, xavier(2 * half), "time1")?,
@@ -266,6 +281,12 @@ impl Dit {
             out.extend(b.linears_mut());
         }
         out
+    }
+
+    /// Whether the blocks run the fused CPU kernels ([`super::fused`], the default) or their
+    /// composed candle forms; both compute the same function up to float rounding.
+    pub fn set_fused(&mut self, fused: bool) {
+        self.fused = fused;
     }
 
     /// Layout of the flat target vector.
@@ -326,10 +347,15 @@ impl Dit {
         ];
         let mut h = Tensor::cat(&tokens, 1)?.broadcast_add(&self.pos)?;
         for (i, block) in self.blocks.iter().enumerate() {
-            h = block.forward(&h, &m.narrow(1, 6 * i, 6)?)?;
+            h = block.forward(&h, &m.narrow(1, 6 * i, 6)?, self.fused)?;
         }
         let last = 6 * self.blocks.len();
-        modulate(&ops::layer_norm(&h, 1e-6)?, &m.narrow(1, last, 1)?, &m.narrow(1, last + 1, 1)?)
+        let (shift, scale) = (m.narrow(1, last, 1)?, m.narrow(1, last + 1, 1)?);
+        if self.fused {
+            fused::ln_modulate(&h, &shift, &scale, LN_EPS)
+        } else {
+            composed::ln_modulate(&h, &shift, &scale, LN_EPS)
+        }
     }
 }
 

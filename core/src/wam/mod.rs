@@ -8,6 +8,7 @@ pub mod augment;
 pub mod checkpoint;
 pub mod config;
 pub mod dit;
+pub mod fused;
 pub mod lora;
 pub mod model;
 pub mod ops;
@@ -27,7 +28,7 @@ pub mod value;
 pub use checkpoint::CheckpointConfig;
 pub use config::{LossWeights, TrainConfig, WamConfig};
 pub use lora::LoraConfig;
-pub use model::{CandleWam, TrainHook, Trainer};
+pub use model::{CandleWam, FlowBatch, TrainHook, Trainer};
 pub use samples::{Batch, BatchSampler, SampleSet};
 
 use serde::{Deserialize, Serialize};

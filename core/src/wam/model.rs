@@ -17,6 +17,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::config::{TrainConfig, WamConfig};
 use super::dit::{Condition, Dit, gaussian, patchify, unpatchify};
+use super::fused::sum_squares;
 use super::lora::{LoraAdapter, LoraConfig};
 use super::ops::seeded_var_builder;
 use super::optim::{AdamW, AdamWParams};
@@ -292,24 +293,78 @@ impl CandleWam {
         Ok(Tensor::cat(&parts, 1)?)
     }
 
-    /// Rectified-flow loss of a batch (a scalar; noise and times seeded by `batch.seed`).
-    pub fn loss(&self, batch: &Batch) -> Result<Tensor> {
+    /// The inputs of the rectified-flow loss of a batch: condition, targets, noise and times (noise
+    /// and times seeded by `batch.seed`).
+    pub fn flow_batch(&self, batch: &Batch) -> Result<FlowBatch> {
         let x1 = self.targets(batch)?;
         let (b, f) = x1.dims2()?;
         let mut rng = ChaCha8Rng::seed_from_u64(batch.seed);
         let x0 = Tensor::from_vec(gaussian(&mut rng, b * f, 1.0), (b, f), &self.device)?;
         let t: Vec<f32> = (0..b).map(|_| rng.random::<f32>()).collect();
         let t = Tensor::from_vec(t, b, &self.device)?;
-        let tc = t.reshape((b, 1))?;
-        let xt = (x1.broadcast_mul(&tc)? + x0.broadcast_mul(&(1.0 - &tc)?)?)?;
         let cond = Condition {
             latents: self.tokens(&batch.latents)?,
             proprio: batch.proprio.clone(),
             text: batch.text.clone(),
         };
-        let v = self.dit.forward(&cond, &xt, &t)?;
+        Ok(FlowBatch { cond, x1, x0, t })
+    }
+
+    /// The weighted rectified-flow loss (a scalar) of explicit inputs.
+    pub fn flow_loss(&self, fb: &FlowBatch) -> Result<Tensor> {
+        let (b, f) = fb.x1.dims2()?;
+        let tc = fb.t.reshape((b, 1))?;
+        let xt = (fb.x1.broadcast_mul(&tc)? + fb.x0.broadcast_mul(&(1.0 - &tc)?)?)?;
+        let v = self.dit.forward(&fb.cond, &xt, &fb.t)?;
         let w = Tensor::from_vec(self.config.loss_entry_weights(b), (1, f), &self.device)?;
-        Ok((v - (x1 - x0)?)?.sqr()?.broadcast_mul(&w)?.sum_all()?)
+        Ok((v - (&fb.x1 - &fb.x0)?)?.sqr()?.broadcast_mul(&w)?.sum_all()?)
+    }
+
+    /// Rectified-flow loss of a batch (a scalar; noise and times seeded by `batch.seed`).
+    pub fn loss(&self, batch: &Batch) -> Result<Tensor> {
+        self.flow_loss(&self.flow_batch(batch)?)
+    }
+
+    /// The transformer's condition for a batch of observations and instructions (tokenizer encode of
+    /// both cameras, normalised proprio, text features).
+    pub fn condition_of(&self, obs: &[Observation], instructions: &[&str]) -> Result<Condition> {
+        super::check_rows(obs.len(), instructions.len(), obs.len())?;
+        self.condition(obs, instructions)
+    }
+
+    /// Integrates the flow with `steps` Euler steps from the given noise `[B, F]`: flat predictions
+    /// `[B, F]`.
+    pub fn integrate(&self, cond: &Condition, noise: Tensor, steps: usize) -> Result<Tensor> {
+        let b = noise.dims2()?.0;
+        let mut x = noise;
+        let dt = 1.0 / steps.max(1) as f64;
+        for k in 0..steps.max(1) {
+            let t = Tensor::full((k as f64 * dt) as f32, b, &self.device)?;
+            x = (&x + (self.dit.forward(cond, &x, &t)? * dt)?)?;
+        }
+        Ok(x)
+    }
+
+    /// The future frames of flat predictions `[B, F]`: latents clamped to [-1, 1] and decoded,
+    /// `[2B, 3, R, R]` in (0, 1) (agentview, wrist per row).
+    pub fn decode_sample(&self, x: &Tensor) -> Result<Tensor> {
+        let (c, l) = (self.config.tokenizer.latent_channels, self.config.latent_side());
+        let layout = self.dit.layout();
+        let b = x.dims2()?.0;
+        let lat = x.narrow(1, layout.action_len(), layout.latent_len())?;
+        let lat = lat.reshape((2 * b, layout.tokens, layout.token_dim))?.clamp(-1f32, 1f32)?;
+        self.tokenizer.decode(&unpatchify(&lat, self.config.patch, c, l)?)
+    }
+
+    /// The flow-matching transformer.
+    pub fn dit(&self) -> &Dit {
+        &self.dit
+    }
+
+    /// Runs the transformer's blocks on the fused CPU kernels (`true`, the default) or on their
+    /// composed candle forms (see [`Dit::set_fused`]).
+    pub fn set_fused_kernels(&mut self, fused: bool) {
+        self.dit.set_fused(fused);
     }
 
     /// Integrates the flow from seeded noise: flat predictions `[B, F]`. The noise comes from
@@ -325,14 +380,21 @@ impl CandleWam {
                 .flat_map(|&s| gaussian(&mut ChaCha8Rng::seed_from_u64(s), f, opts.temperature))
                 .collect(),
         };
-        let mut x = Tensor::from_vec(noise, (b, f), &self.device)?;
-        let dt = 1.0 / steps as f64;
-        for k in 0..steps {
-            let t = Tensor::full((k as f64 * dt) as f32, b, &self.device)?;
-            x = (&x + (self.dit.forward(cond, &x, &t)? * dt)?)?;
-        }
-        Ok(x)
+        self.integrate(cond, Tensor::from_vec(noise, (b, f), &self.device)?, steps)
     }
+}
+
+/// The inputs of one rectified-flow loss evaluation ([`CandleWam::flow_batch`]).
+#[derive(Clone, Debug)]
+pub struct FlowBatch {
+    /// What the transformer is conditioned on.
+    pub cond: Condition,
+    /// Flat targets (data) `[B, F]`.
+    pub x1: Tensor,
+    /// Noise `[B, F]`.
+    pub x0: Tensor,
+    /// Flow times `[B]` in [0, 1).
+    pub t: Tensor,
 }
 
 impl WorldActionModel for CandleWam {
@@ -383,13 +445,9 @@ impl CandleWam {
         }
         let b = obs.len();
         let cond = self.condition(obs, instructions)?;
-        let (c, l) = (self.config.tokenizer.latent_channels, self.config.latent_side());
         let x = self.sample(&cond, opts, seeds)?;
         let layout = self.dit.layout();
-        let lat = x.narrow(1, layout.action_len(), layout.latent_len())?;
-        let lat = lat.reshape((2 * b, layout.tokens, layout.token_dim))?.clamp(-1f32, 1f32)?;
-        let frames =
-            tensor_to_images(&self.tokenizer.decode(&unpatchify(&lat, self.config.patch, c, l)?)?)?;
+        let frames = tensor_to_images(&self.decode_sample(&x)?)?;
         let rows = x.to_vec2::<f32>()?;
         let mut out = Vec::with_capacity(b);
         for (row, pair) in rows.iter().zip(frames.chunks_exact(2)) {
@@ -515,27 +573,20 @@ impl Trainer {
         if let Some(h) = &self.hook {
             h.filter_grads(&self.named, &mut grads)?;
         }
-        let squares = self
-            .vars
-            .iter()
-            .filter_map(|v| grads.get(v.as_tensor()))
-            .map(|g| g.sqr()?.sum_all())
-            .collect::<candle_core::Result<Vec<_>>>()?;
-        let norm = if squares.is_empty() {
-            0.0
-        } else {
-            Tensor::stack(&squares, 0)?.sum_all()?.sqrt()?.to_scalar::<f32>()?
-        };
-        self.last_grad_norm = norm;
-        if self.cfg.grad_clip > 0.0 && f64::from(norm) > self.cfg.grad_clip {
-            let scale = self.cfg.grad_clip / f64::from(norm);
-            for v in &self.vars {
-                if let Some(g) = grads.remove(v.as_tensor()) {
-                    grads.insert(v.as_tensor(), (g * scale)?);
-                }
+        let mut squares = 0f64;
+        for v in &self.vars {
+            if let Some(g) = grads.get(v.as_tensor()) {
+                squares += sum_squares(g)?;
             }
         }
-        self.opt.step(&grads)?;
+        let norm = squares.sqrt() as f32;
+        self.last_grad_norm = norm;
+        let scale = if self.cfg.grad_clip > 0.0 && f64::from(norm) > self.cfg.grad_clip {
+            self.cfg.grad_clip / f64::from(norm)
+        } else {
+            1.0
+        };
+        self.opt.step_scaled(&grads, scale)?;
         if let Some(h) = &self.hook {
             h.after_update()?;
         }

@@ -1,12 +1,14 @@
 //! AdamW with decoupled weight decay whose state (step count and both moments) can be saved and
 //! restored, so that a killed training run resumes to the same result (candle-nn's `AdamW` keeps its
-//! moments private). The update is the same as candle-nn's and PyTorch's `AdamW`.
+//! moments private). The update is the same as candle-nn's and PyTorch's `AdamW`; on the CPU it is
+//! one fused in-place pass per variable ([`super::fused::adamw`]).
 
 use std::collections::HashMap;
 
 use candle_core::backprop::GradStore;
-use candle_core::{Tensor, Var};
+use candle_core::{DType, Tensor, Var};
 
+use super::fused::{AdamWStep, adamw};
 use crate::error::{Error, Result};
 
 /// AdamW hyper-parameters.
@@ -30,11 +32,11 @@ impl Default for AdamWParams {
     }
 }
 
-struct Slot {
-    name: String,
-    var: Var,
-    m: Tensor,
-    v: Tensor,
+/// The two moments of one variable: host vectors updated in place by the fused CPU kernel, or
+/// tensors on another device (the composed update).
+enum Moments {
+    Host { m: Vec<f32>, v: Vec<f32> },
+    Device { m: Tensor, v: Tensor },
 }
 
 /// AdamW over named variables.
@@ -45,17 +47,28 @@ pub struct AdamW {
     pub params: AdamWParams,
 }
 
+struct Slot {
+    name: String,
+    var: Var,
+    moments: Moments,
+}
+
+impl Slot {
+    fn new(name: String, var: Var) -> Result<Slot> {
+        let t = var.as_tensor();
+        let moments = if t.device().is_cpu() && t.dtype() == DType::F32 && t.is_contiguous() {
+            Moments::Host { m: vec![0.0; t.elem_count()], v: vec![0.0; t.elem_count()] }
+        } else {
+            Moments::Device { m: t.zeros_like()?, v: t.zeros_like()? }
+        };
+        Ok(Slot { name, var, moments })
+    }
+}
+
 impl AdamW {
     /// An optimiser of `vars` (name, variable), moments at zero.
     pub fn new(vars: Vec<(String, Var)>, params: AdamWParams) -> Result<AdamW> {
-        let slots = vars
-            .into_iter()
-            .map(|(name, var)| {
-                let m = var.as_tensor().zeros_like()?;
-                let v = var.as_tensor().zeros_like()?;
-                Ok(Slot { name, var, m, v })
-            })
-            .collect::<Result<Vec<_>>>()?;
+        let slots = vars.into_iter().map(|(name, var)| Slot::new(name, var)).collect::<Result<Vec<_>>>()?;
         Ok(AdamW { slots, step: 0, params })
     }
 
@@ -66,28 +79,58 @@ impl AdamW {
 
     /// One update from `grads`; variables without a gradient are left alone.
     pub fn step(&mut self, grads: &GradStore) -> Result<()> {
+        self.step_scaled(grads, 1.0)
+    }
+
+    /// One update from `grads` multiplied by `grad_scale` (global-norm clipping folds in here, so
+    /// the gradients are not rewritten first); variables without a gradient are left alone.
+    pub fn step_scaled(&mut self, grads: &GradStore, grad_scale: f64) -> Result<()> {
         self.step += 1;
         let p = self.params;
         let scale_m = 1.0 / (1.0 - p.beta1.powi(self.step as i32));
         let scale_v = 1.0 / (1.0 - p.beta2.powi(self.step as i32));
+        let fused = AdamWStep {
+            lr: p.lr as f32,
+            beta1: p.beta1 as f32,
+            beta2: p.beta2 as f32,
+            eps: p.eps as f32,
+            weight_decay: p.weight_decay as f32,
+            scale_m: scale_m as f32,
+            scale_v: scale_v as f32,
+            grad_scale: grad_scale as f32,
+        };
         for slot in &mut self.slots {
             let Some(g) = grads.get(slot.var.as_tensor()) else { continue };
-            slot.m = ((&slot.m * p.beta1)? + (g * (1.0 - p.beta1))?)?;
-            slot.v = ((&slot.v * p.beta2)? + (g.sqr()? * (1.0 - p.beta2))?)?;
-            let update = ((&slot.m * scale_m)? / ((&slot.v * scale_v)?.sqrt()? + p.eps)?)?;
-            let theta = ((slot.var.as_tensor() * (1.0 - p.lr * p.weight_decay))? - (update * p.lr)?)?;
-            slot.var.set(&theta)?;
+            match &mut slot.moments {
+                Moments::Host { m, v } => adamw(slot.var.as_tensor(), g, m, v, fused)?,
+                Moments::Device { m, v } => {
+                    let g = if grad_scale == 1.0 { g.clone() } else { (g * grad_scale)? };
+                    let new_m = ((m.clone() * p.beta1)? + (&g * (1.0 - p.beta1))?)?;
+                    let new_v = ((v.clone() * p.beta2)? + (g.sqr()? * (1.0 - p.beta2))?)?;
+                    let update = ((&new_m * scale_m)? / ((&new_v * scale_v)?.sqrt()? + p.eps)?)?;
+                    (*m, *v) = (new_m, new_v);
+                    let theta = ((slot.var.as_tensor() * (1.0 - p.lr * p.weight_decay))? - (update * p.lr)?)?;
+                    slot.var.set(&theta)?;
+                }
+            }
         }
         Ok(())
     }
 
     /// The state as named tensors: `m.<name>`, `v.<name>` and `step` (a one-element f64 tensor).
     pub fn state(&self) -> Result<Vec<(String, Tensor)>> {
-        let dev = self.slots.first().map(|s| s.m.device().clone()).unwrap_or(candle_core::Device::Cpu);
+        let dev = self.slots.first().map(|s| s.var.device().clone()).unwrap_or(candle_core::Device::Cpu);
         let mut out = vec![("step".to_string(), Tensor::new(&[self.step as f64], &dev)?)];
         for s in &self.slots {
-            out.push((format!("m.{}", s.name), s.m.clone()));
-            out.push((format!("v.{}", s.name), s.v.clone()));
+            let (m, v) = match &s.moments {
+                Moments::Host { m, v } => {
+                    let shape = s.var.dims();
+                    (Tensor::from_slice(m, shape, &dev)?, Tensor::from_slice(v, shape, &dev)?)
+                }
+                Moments::Device { m, v } => (m.clone(), v.clone()),
+            };
+            out.push((format!("m.{}", s.name), m));
+            out.push((format!("v.{}", s.name), v));
         }
         Ok(out)
     }
@@ -98,18 +141,26 @@ impl AdamW {
         let step = get("step")?.to_dtype(candle_core::DType::F64)?.to_vec1::<f64>()?;
         let step = *step.first().ok_or_else(|| Error::Model("empty optimiser step".into()))?;
         for s in &mut self.slots {
-            for (key, slot) in [("m", &mut s.m), ("v", &mut s.v)] {
+            let dims = s.var.dims().to_vec();
+            let load = |key: &str| -> Result<Tensor> {
                 let t = get(&format!("{key}.{}", s.name))?;
-                if t.dims() != slot.dims() {
+                if t.dims() != dims.as_slice() {
                     return Err(Error::Model(format!(
-                        "optimiser state `{key}.{}` has shape {:?}, expected {:?}",
+                        "optimiser state `{key}.{}` has shape {:?}, expected {dims:?}",
                         s.name,
-                        t.dims(),
-                        slot.dims()
+                        t.dims()
                     )));
                 }
-                *slot = t.to_device(slot.device())?.to_dtype(slot.dtype())?;
-            }
+                Ok(t.to_device(s.var.device())?.to_dtype(s.var.dtype())?)
+            };
+            let (m, v) = (load("m")?, load("v")?);
+            s.moments = match s.moments {
+                Moments::Host { .. } => Moments::Host {
+                    m: m.flatten_all()?.to_vec1::<f32>()?,
+                    v: v.flatten_all()?.to_vec1::<f32>()?,
+                },
+                Moments::Device { .. } => Moments::Device { m, v },
+            };
         }
         self.step = step as usize;
         Ok(())

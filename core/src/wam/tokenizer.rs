@@ -89,6 +89,24 @@ impl TokenizerConfig {
         self.hidden << s.min(2)
     }
 
+    /// Floating-point operations (2 per multiply-add) of the convolutions that encode one image and
+    /// that decode one latent grid: `(encode, decode)`.
+    pub fn flops(&self) -> (f64, f64) {
+        let conv = |cin: usize, cout: usize, side: usize| 2.0 * 9.0 * (cin * cout * side * side) as f64;
+        let (n, p2, top) = (self.stages(), 3 * self.patch * self.patch, self.res / self.patch.max(1));
+        let side = |s: usize| top >> s;
+        let blocks = |s: usize| self.blocks as f64 * conv(self.channels(s), self.channels(s), side(s));
+        let mut enc = conv(p2, self.channels(0), top) + blocks(0);
+        let mut dec = conv(self.latent_channels, self.channels(n), side(n)) + blocks(0);
+        for s in 1..=n {
+            enc += conv(self.channels(s - 1), self.channels(s), side(s)) + blocks(s);
+            dec += conv(self.channels(s), 4 * self.channels(s - 1), side(s)) + blocks(s);
+        }
+        enc += conv(self.channels(n), self.latent_channels, side(n));
+        dec += conv(self.channels(0), p2, top);
+        (enc, dec)
+    }
+
     /// Checks the configuration; [`Error::InvalidArgument`] when it cannot build a tokenizer.
     pub fn validate(&self) -> Result<()> {
         let ok = self.patch >= 1

@@ -30,6 +30,9 @@ pub enum BenchCommand {
     Train(super::bench_model::ModelBenchArgs),
     /// Samples/s of a WAM prediction (all flow steps).
     Infer(super::bench_model::ModelBenchArgs),
+    /// Dump a model, a fixed batch and the expected loss, gradients and prediction for an
+    /// independent implementation to check (the PyTorch twin).
+    Parity(super::bench_parity::ParityArgs),
 }
 
 /// `regen bench sim`.
@@ -58,6 +61,7 @@ pub fn run(cmd: BenchCommand, ui: &Ui) -> anyhow::Result<()> {
         BenchCommand::Sim(a) => sim(a, ui),
         BenchCommand::Train(a) => super::bench_model::train(a, ui),
         BenchCommand::Infer(a) => super::bench_model::infer(a, ui),
+        BenchCommand::Parity(a) => super::bench_parity::run(a, ui),
     }
 }
 

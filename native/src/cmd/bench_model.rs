@@ -51,10 +51,17 @@ struct ModelBench {
     flow_steps: Option<usize>,
     ms_per_iter: f64,
     samples_per_s: f64,
+    /// Model FLOPs per sample of one iteration (the transformer's matrix products; for `predict`
+    /// also the tokenizer's convolutions), see `WamConfig::forward_flops`.
+    gflop_per_sample: f64,
+    /// Achieved rate of those FLOPs.
+    gflop_per_s: f64,
+    /// Worker threads of the thread pool the kernels ran on (`RAYON_NUM_THREADS`, else the cores).
     threads: usize,
 }
 
-fn episodes(res: u32) -> anyhow::Result<Vec<Episode>> {
+/// Two expert episodes of the goal suite rendered at `res`.
+pub(super) fn episodes(res: u32) -> anyhow::Result<Vec<Episode>> {
     let mut r = pollster::block_on(Renderer::new(res))?;
     let suite = Suite::Goal;
     (0..2)
@@ -76,7 +83,7 @@ fn model(a: &ModelBenchArgs, eps: &[&Episode]) -> anyhow::Result<CandleWam> {
 fn report(ui: &Ui, b: ModelBench) -> anyhow::Result<()> {
     ui.result(&b, || {
         println!(
-            "{} {} ({} parameters), batch {}{}: {:.1} ms/iter, {:.1} samples/s ({} threads)",
+            "{} {} ({} parameters), batch {}{}: {:.1} ms/iter, {:.1} samples/s, {:.1} GFLOP/s ({} threads)",
             b.preset,
             b.what,
             b.parameters,
@@ -84,13 +91,14 @@ fn report(ui: &Ui, b: ModelBench) -> anyhow::Result<()> {
             b.flow_steps.map_or(String::new(), |s| format!(", {s} flow steps")),
             b.ms_per_iter,
             b.samples_per_s,
+            b.gflop_per_s,
             b.threads
         )
     })
 }
 
 fn threads() -> usize {
-    std::thread::available_parallelism().map_or(1, |n| n.get())
+    rayon::current_num_threads()
 }
 
 /// `regen bench train`.
@@ -107,6 +115,8 @@ pub fn train(a: ModelBenchArgs, ui: &Ui) -> anyhow::Result<()> {
     let t = Instant::now();
     trainer.train(&set, &mut sampler, a.iters, &mut |_, _| {})?;
     let dt = t.elapsed().as_secs_f64();
+    let samples_per_s = (a.batch * a.iters) as f64 / dt;
+    let gflop = 3.0 * cfg.forward_flops() * 1e-9;
     report(
         ui,
         ModelBench {
@@ -117,7 +127,9 @@ pub fn train(a: ModelBenchArgs, ui: &Ui) -> anyhow::Result<()> {
             iters: a.iters,
             flow_steps: None,
             ms_per_iter: dt * 1e3 / a.iters as f64,
-            samples_per_s: (a.batch * a.iters) as f64 / dt,
+            samples_per_s,
+            gflop_per_sample: gflop,
+            gflop_per_s: gflop * samples_per_s,
             threads: threads(),
         },
     )
@@ -141,6 +153,9 @@ pub fn infer(a: ModelBenchArgs, ui: &Ui) -> anyhow::Result<()> {
         m.predict(&obs, &instr, &opts)?;
     }
     let dt = t.elapsed().as_secs_f64();
+    let samples_per_s = (a.batch * a.iters) as f64 / dt;
+    let (enc, dec) = cfg.tokenizer.flops();
+    let gflop = (a.steps as f64 * cfg.forward_flops() + 2.0 * (enc + dec)) * 1e-9;
     report(
         ui,
         ModelBench {
@@ -151,7 +166,9 @@ pub fn infer(a: ModelBenchArgs, ui: &Ui) -> anyhow::Result<()> {
             iters: a.iters,
             flow_steps: Some(a.steps),
             ms_per_iter: dt * 1e3 / a.iters as f64,
-            samples_per_s: (a.batch * a.iters) as f64 / dt,
+            samples_per_s,
+            gflop_per_sample: gflop,
+            gflop_per_s: gflop * samples_per_s,
             threads: threads(),
         },
     )

@@ -2,6 +2,7 @@
 
 mod bench;
 mod bench_model;
+mod bench_parity;
 mod continual;
 mod data;
 mod eval;

@@ -1,0 +1,117 @@
+//! Fused joint attention ([`super::attention`]): per sample and head, `P = softmax(Q K^T / sqrt(dh))`
+//! and `O = P V`, read from and written to the packed `[S, 3d]` / `[S, d]` rows in place (no
+//! permutes or copies). The backward pass recomputes `P` instead of storing it.
+
+use candle_core::{CpuStorage, CustomOp1, Layout, Shape, Tensor};
+use rayon::prelude::*;
+
+use super::strided::{View, matmul};
+use super::{Host, cpu_tensor, math, slice};
+use crate::error::{Error, Result};
+
+struct Attention {
+    heads: usize,
+}
+
+pub(super) fn apply(qkv: &Tensor, heads: usize) -> Result<Tensor> {
+    let (_, _, d3) = qkv.dims3()?;
+    if heads == 0 || d3 % (3 * heads) != 0 {
+        return Err(Error::Model(format!("attention: {d3} features are not 3 x {heads} heads")));
+    }
+    Ok(qkv.apply_op1(Attention { heads })?)
+}
+
+/// Sizes of one sample's problem.
+#[derive(Clone, Copy)]
+struct Dims {
+    s: usize,
+    d: usize,
+    dh: usize,
+    heads: usize,
+    scale: f32,
+}
+
+impl Dims {
+    fn of(shape: &[usize], heads: usize) -> Dims {
+        let (s, d) = (shape[1], shape[2] / 3);
+        let dh = d / heads;
+        Dims { s, d, dh, heads, scale: 1.0 / (dh as f32).sqrt() }
+    }
+
+    /// Head `h`'s query, key or value (`part` 0, 1, 2) block of a sample's `[S, 3d]` rows.
+    fn part<'a>(&self, qkv: &'a [f32], part: usize, h: usize) -> View<'a> {
+        View::rows(qkv, part * self.d + h * self.dh, self.s, self.dh, 3 * self.d)
+    }
+}
+
+/// `p` (`[S, S]`) = softmax over rows of `scale * Q K^T` of head `h`.
+fn probabilities(dims: Dims, qkv: &[f32], h: usize, p: &mut [f32]) {
+    let s = dims.s;
+    matmul(p, 0, s, dims.part(qkv, 0, h), dims.part(qkv, 1, h).t(), dims.scale, false);
+    for row in p.chunks_exact_mut(s) {
+        let m = math::max(row);
+        for v in row.iter_mut() {
+            *v = math::exp(*v - m);
+        }
+        let inv = 1.0 / math::sum(row);
+        for v in row.iter_mut() {
+            *v *= inv;
+        }
+    }
+}
+
+impl CustomOp1 for Attention {
+    fn name(&self) -> &'static str {
+        "fused-attention"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let qkv = slice(storage, layout, self.name())?;
+        let shape = layout.shape().dims().to_vec();
+        let dims = Dims::of(&shape, self.heads);
+        let (s, d) = (dims.s, dims.d);
+        let mut out = vec![0f32; shape[0] * s * d];
+        out.par_chunks_mut(s * d).zip(qkv.par_chunks(3 * s * d)).for_each(|(o, x)| {
+            let mut p = vec![0f32; s * s];
+            for h in 0..dims.heads {
+                probabilities(dims, x, h, &mut p);
+                matmul(o, h * dims.dh, d, View::rows(&p, 0, s, s, s), dims.part(x, 2, h), 1.0, false);
+            }
+        });
+        Ok((CpuStorage::F32(out), Shape::from_dims(&[shape[0], s, d])))
+    }
+
+    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        let grad = grad.contiguous()?;
+        let (hx, hg) = (Host::new(arg), Host::new(&grad));
+        let (qkv, g) = (hx.slice(self.name())?, hg.slice(self.name())?);
+        let dims = Dims::of(arg.dims(), self.heads);
+        let (s, d, dh) = (dims.s, dims.d, dims.dh);
+        let mut dqkv = vec![0f32; qkv.len()];
+        dqkv.par_chunks_mut(3 * s * d).zip(qkv.par_chunks(3 * s * d)).zip(g.par_chunks(s * d)).for_each(
+            |((dx, x), go)| {
+                let (mut p, mut dp) = (vec![0f32; s * s], vec![0f32; s * s]);
+                for h in 0..dims.heads {
+                    probabilities(dims, x, h, &mut p);
+                    let go_h = View::rows(go, h * dh, s, dh, d);
+                    let pv = View::rows(&p, 0, s, s, s);
+                    // dV = P^T dO; dP = dO V^T.
+                    matmul(dx, 2 * d + h * dh, 3 * d, pv.t(), go_h, 1.0, false);
+                    matmul(&mut dp, 0, s, go_h, dims.part(x, 2, h).t(), 1.0, false);
+                    // dS = P * (dP - rowsum(P * dP)), times the query scale.
+                    for (pr, dr) in p.chunks_exact(s).zip(dp.chunks_exact_mut(s)) {
+                        let c = math::dot(pr, dr);
+                        for (pv, dv) in pr.iter().zip(dr.iter_mut()) {
+                            *dv = pv * (*dv - c) * dims.scale;
+                        }
+                    }
+                    // dQ = dS K; dK = dS^T Q.
+                    let ds = View::rows(&dp, 0, s, s, s);
+                    matmul(dx, h * dh, 3 * d, ds, dims.part(x, 1, h), 1.0, false);
+                    matmul(dx, d + h * dh, 3 * d, ds.t(), dims.part(x, 0, h), 1.0, false);
+                }
+            },
+        );
+        Ok(Some(cpu_tensor(dqkv, arg.dims())?))
+    }
+}

@@ -1,0 +1,121 @@
+//! Element-wise fused ops: SiLU and the gated residual update.
+
+use candle_core::{CpuStorage, CustomOp1, CustomOp3, Layout, Shape, Tensor};
+use rayon::prelude::*;
+
+use super::{Host, cpu_tensor, math, slice};
+use crate::error::{Error, Result};
+
+/// Elements per parallel task of the element-wise loops.
+const CHUNK: usize = 1 << 14;
+
+struct Silu;
+
+pub(super) fn silu(x: &Tensor) -> Result<Tensor> {
+    Ok(x.apply_op1(Silu)?)
+}
+
+impl CustomOp1 for Silu {
+    fn name(&self) -> &'static str {
+        "fused-silu"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
+        let x = slice(storage, layout, self.name())?;
+        let mut out = vec![0f32; x.len()];
+        out.par_chunks_mut(CHUNK).zip(x.par_chunks(CHUNK)).for_each(|(o, x)| {
+            for (y, v) in o.iter_mut().zip(x) {
+                *y = v * math::sigmoid(*v);
+            }
+        });
+        Ok((CpuStorage::F32(out), layout.shape().clone()))
+    }
+
+    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad: &Tensor) -> candle_core::Result<Option<Tensor>> {
+        let grad = grad.contiguous()?;
+        let (hx, hg) = (Host::new(arg), Host::new(&grad));
+        let (x, g) = (hx.slice(self.name())?, hg.slice(self.name())?);
+        let mut dx = vec![0f32; x.len()];
+        dx.par_chunks_mut(CHUNK).zip(x.par_chunks(CHUNK).zip(g.par_chunks(CHUNK))).for_each(|(dx, (x, g))| {
+            for ((o, v), gv) in dx.iter_mut().zip(x).zip(g) {
+                let s = math::sigmoid(*v);
+                *o = gv * s * (1.0 + v * (1.0 - s));
+            }
+        });
+        Ok(Some(cpu_tensor(dx, arg.dims())?))
+    }
+}
+
+struct GatedAdd;
+
+pub(super) fn gated_add(x: &Tensor, y: &Tensor, gate: &Tensor) -> Result<Tensor> {
+    let (b, _, d) = x.dims3()?;
+    if y.dims() != x.dims() || gate.dims() != [b, 1, d] {
+        return Err(Error::Model(format!(
+            "gated_add: x {:?}, y {:?}, gate {:?} do not fit",
+            x.dims(),
+            y.dims(),
+            gate.dims()
+        )));
+    }
+    Ok(x.apply_op3(y, gate, GatedAdd)?)
+}
+
+impl CustomOp3 for GatedAdd {
+    fn name(&self) -> &'static str {
+        "fused-gated-add"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> candle_core::Result<(CpuStorage, Shape)> {
+        let (x, y, gate) = (slice(s1, l1, self.name())?, slice(s2, l2, self.name())?, slice(s3, l3, self.name())?);
+        let dims = l1.shape().dims();
+        let (s, d) = (dims[1], dims[2]);
+        let mut out = vec![0f32; x.len()];
+        out.par_chunks_mut(s * d).zip(x.par_chunks(s * d).zip(y.par_chunks(s * d))).zip(gate.par_chunks(d)).for_each(
+            |((o, (x, y)), g)| {
+                for ((orow, xrow), yrow) in o.chunks_exact_mut(d).zip(x.chunks_exact(d)).zip(y.chunks_exact(d)) {
+                    for (((o, a), b), c) in orow.iter_mut().zip(xrow).zip(yrow).zip(g) {
+                        *o = a + b * c;
+                    }
+                }
+            },
+        );
+        Ok((CpuStorage::F32(out), l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        _x: &Tensor,
+        y: &Tensor,
+        gate: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> candle_core::Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let grad = grad.contiguous()?;
+        let (hy, hgate, hg) = (Host::new(y), Host::new(gate), Host::new(&grad));
+        let (ys, gs, g) = (hy.slice(self.name())?, hgate.slice(self.name())?, hg.slice(self.name())?);
+        let (b, s, d) = y.dims3()?;
+        let mut dy = vec![0f32; ys.len()];
+        let mut dgate = vec![0f32; b * d];
+        dy.par_chunks_mut(s * d)
+            .zip(dgate.par_chunks_mut(d))
+            .zip(ys.par_chunks(s * d).zip(g.par_chunks(s * d)).zip(gs.par_chunks(d)))
+            .for_each(|((dy, dgt), ((y, g), gt))| {
+                for ((dyr, yr), gr) in dy.chunks_exact_mut(d).zip(y.chunks_exact(d)).zip(g.chunks_exact(d)) {
+                    for j in 0..d {
+                        dyr[j] = gr[j] * gt[j];
+                        dgt[j] += gr[j] * yr[j];
+                    }
+                }
+            });
+        Ok((Some(grad.clone()), Some(cpu_tensor(dy, &[b, s, d])?), Some(cpu_tensor(dgate, &[b, 1, d])?)))
+    }
+}
