@@ -168,8 +168,13 @@ impl Block {
 
     /// `m` = `[B, 6, d]`: shift, scale, gate of attention then of the MLP. `fused` picks the fused
     /// CPU kernels ([`super::fused`]) over their composed candle forms (same function).
-    fn forward(&self, x: &Tensor, m: &Tensor, fused: bool) -> Result<Tensor> {
+    fn forward(&self, x: &Tensor, m: &Tensor, fused: bool, save: bool) -> Result<Tensor> {
         let part = |i: usize| m.narrow(1, i, 1);
+        let adapted = self.linears().iter().any(|l| l.lora.is_some());
+        if fused && !adapted && x.device().is_cpu() {
+            let shape = fused::BlockShape { d: x.dim(2)?, heads: self.heads, mlp: self.fc1.dims()?.0 };
+            return fused::block(x, m, &self.packed()?, shape, LN_EPS, save);
+        }
         if fused {
             let y = fused::ln_modulate(x, &part(0)?, &part(1)?, LN_EPS)?;
             let y = fused::attention(&self.qkv.forward(&y)?, self.heads)?;
@@ -190,6 +195,22 @@ impl Block {
 impl Block {
     fn linears_mut(&mut self) -> [&mut Lin; 4] {
         [&mut self.qkv, &mut self.proj, &mut self.fc1, &mut self.fc2]
+    }
+
+    fn linears(&self) -> [&Lin; 4] {
+        [&self.qkv, &self.proj, &self.fc1, &self.fc2]
+    }
+
+    /// The block's parameters packed as [`fused::Packing`] lays them out (a differentiable
+    /// concatenation, so gradients reach every variable).
+    fn packed(&self) -> Result<Tensor> {
+        let mut parts = Vec::with_capacity(8);
+        for l in self.linears() {
+            parts.push(l.inner.weight().flatten_all()?);
+            let b = l.inner.bias().ok_or_else(|| Error::Model(format!("{} has no bias", l.name)))?;
+            parts.push(b.clone());
+        }
+        Ok(Tensor::cat(&parts, 0)?)
     }
 }
 
@@ -297,8 +318,14 @@ impl Dit {
     /// Velocity `[B, F]` of the noisy targets `x` `[B, F]` at flow times `t` `[B]` (0 = noise,
     /// 1 = data).
     pub fn forward(&self, cond: &Condition, x: &Tensor, t: &Tensor) -> Result<Tensor> {
+        self.velocity(cond, x, t, true)
+    }
+
+    /// [`Self::forward`]; `train` false when no backward pass will follow (sampling), so the fused
+    /// blocks keep no activations for one.
+    pub fn velocity(&self, cond: &Condition, x: &Tensor, t: &Tensor, train: bool) -> Result<Tensor> {
         let l = self.layout;
-        let h = self.hidden(cond, x, t)?;
+        let h = self.hidden(cond, x, t, train)?;
         let start = 2 * l.tokens + 2;
         let v_actions = self.out_action.forward(&h.narrow(1, start, l.chunk)?)?;
         let v_latents = self.out_latent.forward(&h.narrow(1, start + l.chunk, 2 * l.tokens)?)?;
@@ -314,11 +341,11 @@ impl Dit {
     /// input of the action head): what the action-representation drift analysis compares.
     pub fn action_features(&self, cond: &Condition, x: &Tensor, t: &Tensor) -> Result<Tensor> {
         let l = self.layout;
-        Ok(self.hidden(cond, x, t)?.narrow(1, 2 * l.tokens + 2, l.chunk)?)
+        Ok(self.hidden(cond, x, t, false)?.narrow(1, 2 * l.tokens + 2, l.chunk)?)
     }
 
     /// Final hidden states of the whole sequence `[B, S, d]`.
-    fn hidden(&self, cond: &Condition, x: &Tensor, t: &Tensor) -> Result<Tensor> {
+    fn hidden(&self, cond: &Condition, x: &Tensor, t: &Tensor, train: bool) -> Result<Tensor> {
         let l = self.layout;
         let (b, f) = x.dims2()?;
         if f != l.len() {
@@ -347,7 +374,7 @@ impl Dit {
         ];
         let mut h = Tensor::cat(&tokens, 1)?.broadcast_add(&self.pos)?;
         for (i, block) in self.blocks.iter().enumerate() {
-            h = block.forward(&h, &m.narrow(1, 6 * i, 6)?, self.fused)?;
+            h = block.forward(&h, &m.narrow(1, 6 * i, 6)?, self.fused, train)?;
         }
         let last = 6 * self.blocks.len();
         let (shift, scale) = (m.narrow(1, last, 1)?, m.narrow(1, last + 1, 1)?);

@@ -340,7 +340,8 @@ impl CandleWam {
         let dt = 1.0 / steps.max(1) as f64;
         for k in 0..steps.max(1) {
             let t = Tensor::full((k as f64 * dt) as f32, b, &self.device)?;
-            x = (&x + (self.dit.forward(cond, &x, &t)? * dt)?)?;
+            // Detached: no gradient flows through sampling, and the graph of earlier steps is freed.
+            x = (&x + (self.dit.velocity(cond, &x, &t, false)? * dt)?)?.detach();
         }
         Ok(x)
     }

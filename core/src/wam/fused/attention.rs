@@ -23,7 +23,7 @@ pub(super) fn apply(qkv: &Tensor, heads: usize) -> Result<Tensor> {
 
 /// Sizes of one sample's problem.
 #[derive(Clone, Copy)]
-struct Dims {
+pub(super) struct Dims {
     s: usize,
     d: usize,
     dh: usize,
@@ -33,7 +33,11 @@ struct Dims {
 
 impl Dims {
     fn of(shape: &[usize], heads: usize) -> Dims {
-        let (s, d) = (shape[1], shape[2] / 3);
+        Dims::new(shape[1], shape[2] / 3, heads)
+    }
+
+    /// `s` tokens of width `d` in `heads` heads.
+    pub(super) fn new(s: usize, d: usize, heads: usize) -> Dims {
         let dh = d / heads;
         Dims { s, d, dh, heads, scale: 1.0 / (dh as f32).sqrt() }
     }
@@ -60,6 +64,42 @@ fn probabilities(dims: Dims, qkv: &[f32], h: usize, p: &mut [f32]) {
     }
 }
 
+/// One sample: `out` (`[S, d]`) = attention of its packed `qkv` rows (`[S, 3d]`).
+pub(super) fn forward_sample(dims: Dims, qkv: &[f32], out: &mut [f32]) {
+    let s = dims.s;
+    let mut p = vec![0f32; s * s];
+    for h in 0..dims.heads {
+        probabilities(dims, qkv, h, &mut p);
+        matmul(out, h * dims.dh, dims.d, View::rows(&p, 0, s, s, s), dims.part(qkv, 2, h), 1.0, false);
+    }
+}
+
+/// One sample: `dqkv` (`[S, 3d]`, overwritten) = the gradient of the attention of `qkv` given the
+/// output gradient `go` (`[S, d]`).
+pub(super) fn backward_sample(dims: Dims, x: &[f32], go: &[f32], dx: &mut [f32]) {
+    let (s, d, dh) = (dims.s, dims.d, dims.dh);
+    let (mut p, mut dp) = (vec![0f32; s * s], vec![0f32; s * s]);
+    for h in 0..dims.heads {
+        probabilities(dims, x, h, &mut p);
+        let go_h = View::rows(go, h * dh, s, dh, d);
+        let pv = View::rows(&p, 0, s, s, s);
+        // dV = P^T dO; dP = dO V^T.
+        matmul(dx, 2 * d + h * dh, 3 * d, pv.t(), go_h, 1.0, false);
+        matmul(&mut dp, 0, s, go_h, dims.part(x, 2, h).t(), 1.0, false);
+        // dS = P * (dP - rowsum(P * dP)), times the query scale.
+        for (pr, dr) in p.chunks_exact(s).zip(dp.chunks_exact_mut(s)) {
+            let c = math::dot(pr, dr);
+            for (pv, dv) in pr.iter().zip(dr.iter_mut()) {
+                *dv = pv * (*dv - c) * dims.scale;
+            }
+        }
+        // dQ = dS K; dK = dS^T Q.
+        let ds = View::rows(&dp, 0, s, s, s);
+        matmul(dx, h * dh, 3 * d, ds, dims.part(x, 1, h), 1.0, false);
+        matmul(dx, d + h * dh, 3 * d, ds.t(), dims.part(x, 0, h), 1.0, false);
+    }
+}
+
 impl CustomOp1 for Attention {
     fn name(&self) -> &'static str {
         "fused-attention"
@@ -71,13 +111,7 @@ impl CustomOp1 for Attention {
         let dims = Dims::of(&shape, self.heads);
         let (s, d) = (dims.s, dims.d);
         let mut out = vec![0f32; shape[0] * s * d];
-        out.par_chunks_mut(s * d).zip(qkv.par_chunks(3 * s * d)).for_each(|(o, x)| {
-            let mut p = vec![0f32; s * s];
-            for h in 0..dims.heads {
-                probabilities(dims, x, h, &mut p);
-                matmul(o, h * dims.dh, d, View::rows(&p, 0, s, s, s), dims.part(x, 2, h), 1.0, false);
-            }
-        });
+        out.par_chunks_mut(s * d).zip(qkv.par_chunks(3 * s * d)).for_each(|(o, x)| forward_sample(dims, x, o));
         Ok((CpuStorage::F32(out), Shape::from_dims(&[shape[0], s, d])))
     }
 
@@ -86,32 +120,12 @@ impl CustomOp1 for Attention {
         let (hx, hg) = (Host::new(arg), Host::new(&grad));
         let (qkv, g) = (hx.slice(self.name())?, hg.slice(self.name())?);
         let dims = Dims::of(arg.dims(), self.heads);
-        let (s, d, dh) = (dims.s, dims.d, dims.dh);
+        let (s, d) = (dims.s, dims.d);
         let mut dqkv = vec![0f32; qkv.len()];
-        dqkv.par_chunks_mut(3 * s * d).zip(qkv.par_chunks(3 * s * d)).zip(g.par_chunks(s * d)).for_each(
-            |((dx, x), go)| {
-                let (mut p, mut dp) = (vec![0f32; s * s], vec![0f32; s * s]);
-                for h in 0..dims.heads {
-                    probabilities(dims, x, h, &mut p);
-                    let go_h = View::rows(go, h * dh, s, dh, d);
-                    let pv = View::rows(&p, 0, s, s, s);
-                    // dV = P^T dO; dP = dO V^T.
-                    matmul(dx, 2 * d + h * dh, 3 * d, pv.t(), go_h, 1.0, false);
-                    matmul(&mut dp, 0, s, go_h, dims.part(x, 2, h).t(), 1.0, false);
-                    // dS = P * (dP - rowsum(P * dP)), times the query scale.
-                    for (pr, dr) in p.chunks_exact(s).zip(dp.chunks_exact_mut(s)) {
-                        let c = math::dot(pr, dr);
-                        for (pv, dv) in pr.iter().zip(dr.iter_mut()) {
-                            *dv = pv * (*dv - c) * dims.scale;
-                        }
-                    }
-                    // dQ = dS K; dK = dS^T Q.
-                    let ds = View::rows(&dp, 0, s, s, s);
-                    matmul(dx, h * dh, 3 * d, ds, dims.part(x, 1, h), 1.0, false);
-                    matmul(dx, d + h * dh, 3 * d, ds.t(), dims.part(x, 0, h), 1.0, false);
-                }
-            },
-        );
+        dqkv.par_chunks_mut(3 * s * d)
+            .zip(qkv.par_chunks(3 * s * d))
+            .zip(g.par_chunks(s * d))
+            .for_each(|((dx, x), go)| backward_sample(dims, x, go, dx));
         Ok(Some(cpu_tensor(dqkv, arg.dims())?))
     }
 }

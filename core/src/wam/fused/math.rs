@@ -13,7 +13,9 @@ pub(crate) fn exp(x: f32) -> f32 {
     const LN2_LO: f32 = -2.121_944_4e-4;
     // 1.5 * 2^23: adding and subtracting it rounds to the nearest integer without a libm call.
     const ROUND: f32 = 12_582_912.0;
-    let x = x.clamp(-87.3, 87.3);
+    // 2^23: a float in [2^23, 2^24) holds the integer part of its value in its mantissa bits.
+    const MANTISSA: f32 = 8_388_608.0;
+    let x = x.max(-87.3).min(87.3);
     let n = (x * LOG2E + ROUND) - ROUND;
     let r = x - n * LN2_HI - n * LN2_LO;
     let p = 1.987_569_2e-4;
@@ -23,7 +25,10 @@ pub(crate) fn exp(x: f32) -> f32 {
     let p = p * r + 1.666_666_5e-1;
     let p = p * r + 5.000_000_1e-1;
     let p = p * r * r + r + 1.0;
-    p * f32::from_bits(((n as i32 + 127) << 23) as u32)
+    // 2^n from the bits of n + 127 (in [1, 254]) read out of a float's mantissa: no float-to-int
+    // conversion, so the loops around it vectorise.
+    let biased = (n + 127.0 + MANTISSA).to_bits() - MANTISSA.to_bits();
+    p * f32::from_bits(biased << 23)
 }
 
 /// The logistic function `1 / (1 + e^-x)`.

@@ -19,6 +19,7 @@
 
 mod adamw;
 mod attention;
+mod block;
 pub(crate) mod composed;
 mod strided;
 mod math;
@@ -30,6 +31,7 @@ use candle_core::{CpuStorage, Layout, Storage, StorageRef, Tensor};
 use crate::error::Result;
 
 pub use adamw::{AdamWStep, adamw, sum_squares};
+pub use block::{BlockShape, Packing, block};
 
 /// Joint multi-head softmax attention over the packed projection `qkv` `[B, S, 3d]` (queries, keys
 /// then values; head `h` uses features `h*dh..(h+1)*dh` of each): `[B, S, d]`, heads concatenated,

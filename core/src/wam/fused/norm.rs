@@ -37,6 +37,46 @@ fn stats(row: &[f32], eps: f32) -> (f32, f32) {
     (mean, 1.0 / (var + eps).sqrt())
 }
 
+/// Rows of width `d` = `shift.len()`: `out = norm(x) * (1 + scale) + shift`.
+pub(super) fn forward_rows(x: &[f32], shift: &[f32], scale: &[f32], eps: f32, out: &mut [f32]) {
+    let d = shift.len();
+    for (orow, xrow) in out.chunks_exact_mut(d).zip(x.chunks_exact(d)) {
+        let (mean, rstd) = stats(xrow, eps);
+        for (((y, v), a), b) in orow.iter_mut().zip(xrow).zip(shift).zip(scale) {
+            *y = (v - mean) * rstd * (1.0 + b) + a;
+        }
+    }
+}
+
+/// The backward pass of [`forward_rows`] for output gradient `g`: `dx` is overwritten, the shift
+/// and scale gradients are accumulated into `dshift`, `dscale`.
+pub(super) fn backward_rows(
+    x: &[f32],
+    scale: &[f32],
+    g: &[f32],
+    eps: f32,
+    dx: &mut [f32],
+    dshift: &mut [f32],
+    dscale: &mut [f32],
+) {
+    let d = scale.len();
+    let mut gh = vec![0f32; d];
+    let mut xh = vec![0f32; d];
+    for ((dxr, xr), gr) in dx.chunks_exact_mut(d).zip(x.chunks_exact(d)).zip(g.chunks_exact(d)) {
+        let (mean, rstd) = stats(xr, eps);
+        for j in 0..d {
+            xh[j] = (xr[j] - mean) * rstd;
+            gh[j] = gr[j] * (1.0 + scale[j]);
+            dshift[j] += gr[j];
+            dscale[j] += gr[j] * xh[j];
+        }
+        let (mg, mgx) = (math::sum(&gh) / d as f32, math::dot(&gh, &xh) / d as f32);
+        for j in 0..d {
+            dxr[j] = rstd * (gh[j] - mg - xh[j] * mgx);
+        }
+    }
+}
+
 impl CustomOp3 for LnModulate {
     fn name(&self) -> &'static str {
         "fused-ln-modulate"
@@ -58,14 +98,7 @@ impl CustomOp3 for LnModulate {
         out.par_chunks_mut(s * d)
             .zip(x.par_chunks(s * d))
             .zip(shift.par_chunks(d).zip(scale.par_chunks(d)))
-            .for_each(|((o, x), (sh, sc))| {
-                for (orow, xrow) in o.chunks_exact_mut(d).zip(x.chunks_exact(d)) {
-                    let (mean, rstd) = stats(xrow, self.eps);
-                    for (((y, v), a), b) in orow.iter_mut().zip(xrow).zip(sh).zip(sc) {
-                        *y = (v - mean) * rstd * (1.0 + b) + a;
-                    }
-                }
-            });
+            .for_each(|((o, x), (sh, sc))| forward_rows(x, sh, sc, self.eps, o));
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
 
@@ -86,23 +119,7 @@ impl CustomOp3 for LnModulate {
         dx.par_chunks_mut(s * d)
             .zip(dshift.par_chunks_mut(d).zip(dscale.par_chunks_mut(d)))
             .zip(xs.par_chunks(s * d).zip(g.par_chunks(s * d)).zip(sc.par_chunks(d)))
-            .for_each(|((dx, (dsh, dsc)), ((x, g), sc))| {
-                let mut gh = vec![0f32; d];
-                let mut xh = vec![0f32; d];
-                for ((dxr, xr), gr) in dx.chunks_exact_mut(d).zip(x.chunks_exact(d)).zip(g.chunks_exact(d)) {
-                    let (mean, rstd) = stats(xr, self.eps);
-                    for j in 0..d {
-                        xh[j] = (xr[j] - mean) * rstd;
-                        gh[j] = gr[j] * (1.0 + sc[j]);
-                        dsh[j] += gr[j];
-                        dsc[j] += gr[j] * xh[j];
-                    }
-                    let (mg, mgx) = (math::sum(&gh) / d as f32, math::dot(&gh, &xh) / d as f32);
-                    for j in 0..d {
-                        dxr[j] = rstd * (gh[j] - mg - xh[j] * mgx);
-                    }
-                }
-            });
+            .for_each(|((dx, (dsh, dsc)), ((x, g), sc))| backward_rows(x, sc, g, self.eps, dx, dsh, dsc));
         Ok((
             Some(cpu_tensor(dx, &[b, s, d])?),
             Some(cpu_tensor(dshift, &[b, 1, d])?),

@@ -2,9 +2,10 @@
 //! `unsafe` code of the fused kernels.
 //!
 //! The fused attention multiplies per-head views of a `[S, 3d]` QKV block (row stride `3d`) without
-//! copying them out, so it needs general row/column strides, which candle's `matmul` does not take.
-//! Every call here checks that each element the kernel can touch lies inside its slice before it
-//! hands raw pointers to `gemm`, and runs single-threaded (the callers parallelise over samples).
+//! copying them out, so it needs general row/column strides, which candle's `matmul` does not take;
+//! the fused block multiplies `[rows, in]` activations by transposed weights the same way. Every
+//! call here checks that each element the kernel can touch lies inside its slice before it hands
+//! raw pointers to `gemm`.
 
 #![allow(unsafe_code)]
 
@@ -44,6 +45,8 @@ impl<'a> View<'a> {
 /// rhs.cols` block at `dst_offset` (row stride `dst_rs`, contiguous columns); with `accumulate` the
 /// product is added to what `dst` holds, otherwise it overwrites it.
 ///
+/// Single-threaded: the callers parallelise over samples.
+///
 /// Panics (a programming error, not bad input) if the shapes disagree or a view leaves its slice.
 pub(crate) fn matmul(
     dst: &mut [f32],
@@ -53,6 +56,34 @@ pub(crate) fn matmul(
     rhs: View<'_>,
     alpha: f32,
     accumulate: bool,
+) {
+    product(dst, dst_offset, dst_rs, lhs, rhs, alpha, accumulate, gemm::Parallelism::None);
+}
+
+/// [`matmul`] of a large product, split by `gemm` over the threads of the current rayon pool.
+pub(crate) fn matmul_parallel(
+    dst: &mut [f32],
+    dst_offset: usize,
+    dst_rs: usize,
+    lhs: View<'_>,
+    rhs: View<'_>,
+    alpha: f32,
+    accumulate: bool,
+) {
+    let threads = rayon::current_num_threads();
+    let par = if threads > 1 { gemm::Parallelism::Rayon(threads) } else { gemm::Parallelism::None };
+    product(dst, dst_offset, dst_rs, lhs, rhs, alpha, accumulate, par);
+}
+
+fn product(
+    dst: &mut [f32],
+    dst_offset: usize,
+    dst_rs: usize,
+    lhs: View<'_>,
+    rhs: View<'_>,
+    alpha: f32,
+    accumulate: bool,
+    parallelism: gemm::Parallelism,
 ) {
     let (m, k, n) = (lhs.rows, lhs.cols, rhs.cols);
     assert_eq!(rhs.rows, k, "matmul: inner dimensions differ");
@@ -95,7 +126,7 @@ pub(crate) fn matmul(
             false,
             false,
             false,
-            gemm::Parallelism::None,
+            parallelism,
         );
     }
 }
