@@ -377,3 +377,47 @@ fn augmented_inputs_vary_but_targets_stay_clean() {
     }
     assert!(differs > 0 && same > 0, "variants picked: {differs} augmented, {same} clean");
 }
+
+/// The fused CPU kernels change nothing but float rounding: a fixed-seed `tiny` training run's loss
+/// curve with them agrees with the composed-candle-ops run to 1e-3, and so does a prediction.
+#[test]
+fn fused_kernels_leave_training_and_prediction_unchanged() {
+    let (fused, curve_fused) = fused_run(true);
+    let (composed, curve_composed) = fused_run(false);
+    for (i, (a, b)) in curve_fused.iter().zip(&curve_composed).enumerate() {
+        assert!((a - b).abs() <= 1e-3 * (1.0 + b.abs()), "step {i}: fused {a} vs composed {b}");
+    }
+    assert!(curve_fused.first().unwrap() > curve_fused.last().unwrap(), "the run learns: {curve_fused:?}");
+    let (obs, instr) = fused_obs();
+    let opts = PredictOptions { steps: 3, seed: 5, temperature: 1.0 };
+    let a = fused.predict(&obs, &instr, &opts).unwrap();
+    let b = composed.predict(&obs, &instr, &opts).unwrap();
+    for (p, q) in a.iter().zip(&b) {
+        for (x, y) in p.actions.iter().flatten().zip(q.actions.iter().flatten()) {
+            assert!((x - y).abs() < 1e-3, "action {x} vs {y}");
+        }
+        assert!((p.value - q.value).abs() < 1e-3);
+    }
+}
+
+/// A `tiny` model trained 40 fixed-seed steps with the fused kernels or the composed ones, and its
+/// loss curve.
+fn fused_run(fused: bool) -> (CandleWam, Vec<f32>) {
+    let ep = episode(12, 2, true, 32);
+    let mut model = tiny_model(&[&ep]);
+    model.set_fused_kernels(fused);
+    let set = model.sample_set(&[&ep]).unwrap();
+    let cfg = TrainConfig { lr: 3e-3, warmup_steps: 5, total_steps: 40, ..TrainConfig::default() };
+    let mut trainer = Trainer::new(model, cfg).unwrap();
+    let mut sampler = set.sampler(6, 3).unwrap();
+    let mut losses = Vec::new();
+    trainer.train(&set, &mut sampler, 40, &mut |_, l| losses.push(l)).unwrap();
+    (trainer.into_model(), losses)
+}
+
+fn fused_obs() -> (Vec<Observation>, Vec<&'static str>) {
+    let ep = episode(12, 2, true, 32);
+    let obs = ep.steps.iter().step_by(4).map(|s| s.obs.clone()).collect::<Vec<_>>();
+    let instr = vec!["put the bowl on the plate"; obs.len()];
+    (obs, instr)
+}

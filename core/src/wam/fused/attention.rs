@@ -64,25 +64,45 @@ fn probabilities(dims: Dims, qkv: &[f32], h: usize, p: &mut [f32]) {
     }
 }
 
-/// One sample: `out` (`[S, d]`) = attention of its packed `qkv` rows (`[S, 3d]`).
-pub(super) fn forward_sample(dims: Dims, qkv: &[f32], out: &mut [f32]) {
+/// One sample: `out` (`[S, d]`) = attention of its packed `qkv` rows (`[S, 3d]`); `keep`
+/// (`[heads, S, S]`) receives every head's probabilities when given.
+pub(super) fn forward_sample(dims: Dims, qkv: &[f32], out: &mut [f32], keep: Option<&mut [f32]>) {
     let s = dims.s;
-    let mut p = vec![0f32; s * s];
+    let mut scratch = Vec::new();
+    let probs = match keep {
+        Some(k) => k,
+        None => {
+            scratch.resize(s * s, 0f32);
+            &mut scratch[..]
+        }
+    };
+    let per_head = probs.len() >= dims.heads * s * s;
     for h in 0..dims.heads {
-        probabilities(dims, qkv, h, &mut p);
-        matmul(out, h * dims.dh, dims.d, View::rows(&p, 0, s, s, s), dims.part(qkv, 2, h), 1.0, false);
+        let p = if per_head { &mut probs[h * s * s..][..s * s] } else { &mut probs[..s * s] };
+        probabilities(dims, qkv, h, p);
+        matmul(out, h * dims.dh, dims.d, View::rows(p, 0, s, s, s), dims.part(qkv, 2, h), 1.0, false);
     }
 }
 
 /// One sample: `dqkv` (`[S, 3d]`, overwritten) = the gradient of the attention of `qkv` given the
-/// output gradient `go` (`[S, d]`).
-pub(super) fn backward_sample(dims: Dims, x: &[f32], go: &[f32], dx: &mut [f32]) {
+/// output gradient `go` (`[S, d]`); `kept` holds the forward pass's probabilities (`[heads, S, S]`)
+/// or is `None`, and they are recomputed.
+pub(super) fn backward_sample(dims: Dims, x: &[f32], go: &[f32], dx: &mut [f32], kept: Option<&[f32]>) {
     let (s, d, dh) = (dims.s, dims.d, dims.dh);
-    let (mut p, mut dp) = (vec![0f32; s * s], vec![0f32; s * s]);
+    let (mut scratch, mut dp) = (Vec::new(), vec![0f32; s * s]);
+    if kept.is_none() {
+        scratch.resize(s * s, 0f32);
+    }
     for h in 0..dims.heads {
-        probabilities(dims, x, h, &mut p);
+        let p: &[f32] = match kept {
+            Some(k) => &k[h * s * s..][..s * s],
+            None => {
+                probabilities(dims, x, h, &mut scratch);
+                &scratch
+            }
+        };
         let go_h = View::rows(go, h * dh, s, dh, d);
-        let pv = View::rows(&p, 0, s, s, s);
+        let pv = View::rows(p, 0, s, s, s);
         // dV = P^T dO; dP = dO V^T.
         matmul(dx, 2 * d + h * dh, 3 * d, pv.t(), go_h, 1.0, false);
         matmul(&mut dp, 0, s, go_h, dims.part(x, 2, h).t(), 1.0, false);
@@ -111,7 +131,7 @@ impl CustomOp1 for Attention {
         let dims = Dims::of(&shape, self.heads);
         let (s, d) = (dims.s, dims.d);
         let mut out = vec![0f32; shape[0] * s * d];
-        out.par_chunks_mut(s * d).zip(qkv.par_chunks(3 * s * d)).for_each(|(o, x)| forward_sample(dims, x, o));
+        out.par_chunks_mut(s * d).zip(qkv.par_chunks(3 * s * d)).for_each(|(o, x)| forward_sample(dims, x, o, None));
         Ok((CpuStorage::F32(out), Shape::from_dims(&[shape[0], s, d])))
     }
 
@@ -125,7 +145,7 @@ impl CustomOp1 for Attention {
         dqkv.par_chunks_mut(3 * s * d)
             .zip(qkv.par_chunks(3 * s * d))
             .zip(g.par_chunks(s * d))
-            .for_each(|((dx, x), go)| backward_sample(dims, x, go, dx));
+            .for_each(|((dx, x), go)| backward_sample(dims, x, go, dx, None));
         Ok(Some(cpu_tensor(dqkv, arg.dims())?))
     }
 }

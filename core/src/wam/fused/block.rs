@@ -79,10 +79,12 @@ impl Packing {
     }
 }
 
-/// The activations the backward pass reads.
+/// The activations the backward pass reads (`probs`: every head's attention probabilities, or
+/// empty when the forward pass did not keep them).
 struct Saved {
     y1: Vec<f32>,
     qkv: Vec<f32>,
+    probs: Vec<f32>,
     att: Vec<f32>,
     p: Vec<f32>,
     x2: Vec<f32>,
@@ -126,9 +128,9 @@ pub fn block(x: &Tensor, m: &Tensor, params: &Tensor, shape: BlockShape, eps: f3
 /// `out[R, n] = x[R, k] W[n, k]^T + bias[n]` (one GEMM over all rows).
 fn linear(x: &[f32], k: usize, w: &[f32], bias: &[f32]) -> Vec<f32> {
     let (rows, n) = (x.len() / k, bias.len());
-    let mut out = Vec::with_capacity(rows * n);
-    for _ in 0..rows {
-        out.extend_from_slice(bias);
+    let mut out = vec![0f32; rows * n];
+    for row in out.chunks_exact_mut(n) {
+        row.copy_from_slice(bias);
     }
     matmul_parallel(&mut out, 0, n, View::rows(x, 0, rows, k, k), View::rows(w, 0, n, k, k).t(), 1.0, true);
     out
@@ -178,7 +180,7 @@ fn gated_bwd(y: &[f32], gate: &[f32], g: &[f32], dy: &mut [f32], dgate: &mut [f3
 }
 
 impl BlockOp {
-    fn forward(&self, x: &[f32], m: &[f32], w: &[f32]) -> (Vec<f32>, Saved) {
+    fn forward(&self, x: &[f32], m: &[f32], w: &[f32], keep_probs: bool) -> (Vec<f32>, Saved) {
         let BlockShape { d, heads, mlp } = self.shape;
         let pk = Packing::new(self.shape);
         let rows = x.len() / d;
@@ -192,7 +194,15 @@ impl BlockOp {
         let qkv = linear(&y1, d, &w[pk.qkv], &w[pk.qkv_b]);
         let dims = Dims::new(s, d, heads);
         let mut att = vec![0f32; rows * d];
-        att.par_chunks_mut(sd).zip(qkv.par_chunks(3 * sd)).for_each(|(o, q)| attention::forward_sample(dims, q, o));
+        let ss = heads * s * s;
+        let mut probs = vec![0f32; if keep_probs { rows / s * ss } else { 0 }];
+        if keep_probs {
+            att.par_chunks_mut(sd)
+                .zip(qkv.par_chunks(3 * sd).zip(probs.par_chunks_mut(ss)))
+                .for_each(|(o, (q, p))| attention::forward_sample(dims, q, o, Some(p)));
+        } else {
+            att.par_chunks_mut(sd).zip(qkv.par_chunks(3 * sd)).for_each(|(o, q)| attention::forward_sample(dims, q, o, None));
+        }
         let p = linear(&att, d, &w[pk.proj], &w[pk.proj_b]);
         let mut x2 = vec![0f32; rows * d];
         x2.par_chunks_mut(sd)
@@ -216,7 +226,7 @@ impl BlockOp {
             .zip(x2.par_chunks(sd).zip(o.par_chunks(sd)))
             .enumerate()
             .for_each(|(b, (out, (x2, o)))| gated(x2, o, mrow(m, d, b, 5), out));
-        (out, Saved { y1, qkv, att, p, x2, y2, h, u, o })
+        (out, Saved { y1, qkv, probs, att, p, x2, y2, h, u, o })
     }
 
     /// Gradients of the input, the adaLN rows and the packed parameters for output gradient `g`.
@@ -274,9 +284,16 @@ impl BlockOp {
         drop(dp);
         let dims = Dims::new(s, d, heads);
         let mut dqkv = vec![0f32; rows * 3 * d];
-        dqkv.par_chunks_mut(3 * sd)
-            .zip(sv.qkv.par_chunks(3 * sd).zip(datt.par_chunks(sd)))
-            .for_each(|(dq, (q, ga))| attention::backward_sample(dims, q, ga, dq));
+        let ss = heads * s * s;
+        if sv.probs.is_empty() {
+            dqkv.par_chunks_mut(3 * sd)
+                .zip(sv.qkv.par_chunks(3 * sd).zip(datt.par_chunks(sd)))
+                .for_each(|(dq, (q, ga))| attention::backward_sample(dims, q, ga, dq, None));
+        } else {
+            dqkv.par_chunks_mut(3 * sd)
+                .zip(sv.qkv.par_chunks(3 * sd).zip(datt.par_chunks(sd)).zip(sv.probs.par_chunks(ss)))
+                .for_each(|(dq, ((q, ga), p))| attention::backward_sample(dims, q, ga, dq, Some(p)));
+        }
         drop(datt);
         let dy1 = linear_bwd(&sv.y1, d, &w[pk.qkv.clone()], &dqkv, 3 * d, &mut dw[pk.qkv.start..pk.qkv_b.end]);
         drop(dqkv);
@@ -312,7 +329,7 @@ impl CustomOp3 for BlockOp {
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
         let (x, m, w) = (slice(s1, l1, self.name())?, slice(s2, l2, self.name())?, slice(s3, l3, self.name())?);
-        let (out, saved) = self.forward(x, m, w);
+        let (out, saved) = self.forward(x, m, w, self.save);
         if self.save {
             *self.saved.lock().map_err(|_| candle_core::Error::Msg("block: poisoned lock".into()))? = Some(saved);
         }
@@ -334,7 +351,7 @@ impl CustomOp3 for BlockOp {
         let saved = self.saved.lock().map_err(|_| candle_core::Error::Msg("block: poisoned lock".into()))?.take();
         let saved = match saved {
             Some(s) => s,
-            None => self.forward(xs, ms, ws).1,
+            None => self.forward(xs, ms, ws, true).1,
         };
         let (dx, dm, dw) = self.backward(xs, ms, ws, &saved, g);
         Ok((Some(cpu_tensor(dx, x.dims())?), Some(cpu_tensor(dm, m.dims())?), Some(cpu_tensor(dw, params.dims())?)))

@@ -108,3 +108,52 @@ fn non_contiguous_inputs_are_handled() {
     let got = super::silu(&x).unwrap();
     assert!(max_abs(&(want - got).unwrap()) < 1e-6);
 }
+
+/// The block of [`super::block`] written with composed candle ops, parameters unpacked from the
+/// packed vector (the reference of the fused block).
+fn composed_block(x: &Tensor, m: &Tensor, params: &Tensor, shape: super::BlockShape) -> crate::error::Result<Tensor> {
+    let (d, f) = (shape.d, shape.mlp);
+    let mut at = 0;
+    let mut take = |dims: &[usize]| -> crate::error::Result<Tensor> {
+        let n: usize = dims.iter().product();
+        at += n;
+        Ok(params.narrow(0, at - n, n)?.reshape(dims)?)
+    };
+    let lin = |x: &Tensor, w: &Tensor, b: &Tensor| -> crate::error::Result<Tensor> {
+        let (bs, s, k) = x.dims3()?;
+        Ok(x.reshape((bs * s, k))?.matmul(&w.t()?)?.broadcast_add(b)?.reshape((bs, s, w.dim(0)?))?)
+    };
+    let (qw, qb, pw, pb) = (take(&[3 * d, d])?, take(&[3 * d])?, take(&[d, d])?, take(&[d])?);
+    let (w1, b1, w2, b2) = (take(&[f, d])?, take(&[f])?, take(&[d, f])?, take(&[d])?);
+    let part = |i: usize| m.narrow(1, i, 1);
+    let y = composed::ln_modulate(x, &part(0)?, &part(1)?, 1e-6)?;
+    let y = composed::attention(&lin(&y, &qw, &qb)?, shape.heads)?;
+    let x = composed::gated_add(x, &lin(&y, &pw, &pb)?, &part(2)?)?;
+    let y = composed::ln_modulate(&x, &part(3)?, &part(4)?, 1e-6)?;
+    let y = lin(&lin(&y, &w1, &b1)?.silu()?, &w2, &b2)?;
+    composed::gated_add(&x, &y, &part(5)?)
+}
+
+#[test]
+fn fused_block_matches_composed_and_finite_differences() {
+    let shape = super::BlockShape { d: 12, heads: 3, mlp: 20 };
+    let n = super::Packing::new(shape).len();
+    let x = randn(&[2, 5, 12], 1.0, 21);
+    let m = randn(&[2, 6, 12], 0.3, 22);
+    let params = randn(&[n], 0.3, 23);
+    for save in [true, false] {
+        let kernel: Kernel = if save {
+            |t| super::block(&t[0], &t[1], &t[2], super::BlockShape { d: 12, heads: 3, mlp: 20 }, 1e-6, true)
+        } else {
+            |t| super::block(&t[0], &t[1], &t[2], super::BlockShape { d: 12, heads: 3, mlp: 20 }, 1e-6, false)
+        };
+        check(
+            kernel,
+            |t| composed_block(&t[0], &t[1], &t[2], super::BlockShape { d: 12, heads: 3, mlp: 20 }),
+            &[x.clone(), m.clone(), params.clone()],
+            2e-5,
+        );
+    }
+    let bad = super::block(&x, &m.narrow(1, 0, 5).unwrap(), &params, shape, 1e-6, true);
+    assert!(bad.is_err());
+}
