@@ -128,10 +128,7 @@ pub fn block(x: &Tensor, m: &Tensor, params: &Tensor, shape: BlockShape, eps: f3
 /// `out[R, n] = x[R, k] W[n, k]^T + bias[n]` (one GEMM over all rows).
 fn linear(x: &[f32], k: usize, w: &[f32], bias: &[f32]) -> Vec<f32> {
     let (rows, n) = (x.len() / k, bias.len());
-    let mut out = vec![0f32; rows * n];
-    for row in out.chunks_exact_mut(n) {
-        row.copy_from_slice(bias);
-    }
+    let mut out = bias.repeat(rows);
     matmul_parallel(&mut out, 0, n, View::rows(x, 0, rows, k, k), View::rows(w, 0, n, k, k).t(), 1.0, true);
     out
 }
@@ -158,12 +155,12 @@ fn mrow(m: &[f32], d: usize, b: usize, r: usize) -> &[f32] {
     &m[(b * 6 + r) * d..][..d]
 }
 
-/// `out = x + y * gate` over rows of width `gate.len()`.
-fn gated(x: &[f32], y: &[f32], gate: &[f32], out: &mut [f32]) {
+/// `y = x + y * gate` over rows of width `gate.len()`, in place.
+fn gated_in_place(x: &[f32], gate: &[f32], y: &mut [f32]) {
     let d = gate.len();
-    for ((o, x), y) in out.chunks_exact_mut(d).zip(x.chunks_exact(d)).zip(y.chunks_exact(d)) {
-        for (((o, x), y), g) in o.iter_mut().zip(x).zip(y).zip(gate) {
-            *o = x + y * g;
+    for (y, x) in y.chunks_exact_mut(d).zip(x.chunks_exact(d)) {
+        for ((y, x), g) in y.iter_mut().zip(x).zip(gate) {
+            *y = x + *y * g;
         }
     }
 }
@@ -180,53 +177,58 @@ fn gated_bwd(y: &[f32], gate: &[f32], g: &[f32], dy: &mut [f32], dgate: &mut [f3
 }
 
 impl BlockOp {
-    fn forward(&self, x: &[f32], m: &[f32], w: &[f32], keep_probs: bool) -> (Vec<f32>, Saved) {
+    /// The block's output, and with `train` the activations a backward pass needs (without it,
+    /// buffers are reused in place as soon as they are dead).
+    fn forward(&self, x: &[f32], m: &[f32], w: &[f32], train: bool) -> (Vec<f32>, Option<Saved>) {
         let BlockShape { d, heads, mlp } = self.shape;
         let pk = Packing::new(self.shape);
         let rows = x.len() / d;
         let s = rows / (m.len() / (6 * d));
-        let sd = s * d;
-        let eps = self.eps;
+        let (sd, eps) = (s * d, self.eps);
+        let norm_into = |x: &[f32], r: usize, out: &mut [f32]| {
+            out.par_chunks_mut(sd).zip(x.par_chunks(sd)).enumerate().for_each(|(b, (o, x))| {
+                norm::forward_rows(x, mrow(m, d, b, r), mrow(m, d, b, r + 1), eps, o)
+            })
+        };
+        // `y = x + y * gate` (gate: adaLN row `r`), in place.
+        let gate_into = |x: &[f32], r: usize, y: &mut [f32]| {
+            y.par_chunks_mut(sd)
+                .zip(x.par_chunks(sd))
+                .enumerate()
+                .for_each(|(b, (y, x))| gated_in_place(x, mrow(m, d, b, r), y))
+        };
         let mut y1 = vec![0f32; rows * d];
-        y1.par_chunks_mut(sd).zip(x.par_chunks(sd)).enumerate().for_each(|(b, (o, x))| {
-            norm::forward_rows(x, mrow(m, d, b, 0), mrow(m, d, b, 1), eps, o)
-        });
+        norm_into(x, 0, &mut y1);
         let qkv = linear(&y1, d, &w[pk.qkv], &w[pk.qkv_b]);
         let dims = Dims::new(s, d, heads);
         let mut att = vec![0f32; rows * d];
         let ss = heads * s * s;
-        let mut probs = vec![0f32; if keep_probs { rows / s * ss } else { 0 }];
-        if keep_probs {
+        let mut probs = vec![0f32; if train { rows / s * ss } else { 0 }];
+        if train {
             att.par_chunks_mut(sd)
                 .zip(qkv.par_chunks(3 * sd).zip(probs.par_chunks_mut(ss)))
                 .for_each(|(o, (q, p))| attention::forward_sample(dims, q, o, Some(p)));
         } else {
             att.par_chunks_mut(sd).zip(qkv.par_chunks(3 * sd)).for_each(|(o, q)| attention::forward_sample(dims, q, o, None));
         }
+        // Each step below either keeps its input for the backward pass (`train`) or overwrites it.
         let p = linear(&att, d, &w[pk.proj], &w[pk.proj_b]);
-        let mut x2 = vec![0f32; rows * d];
-        x2.par_chunks_mut(sd)
-            .zip(x.par_chunks(sd).zip(p.par_chunks(sd)))
-            .enumerate()
-            .for_each(|(b, (o, (x, p)))| gated(x, p, mrow(m, d, b, 2), o));
-        let mut y2 = vec![0f32; rows * d];
-        y2.par_chunks_mut(sd).zip(x2.par_chunks(sd)).enumerate().for_each(|(b, (o, x))| {
-            norm::forward_rows(x, mrow(m, d, b, 3), mrow(m, d, b, 4), eps, o)
-        });
+        let (p, mut x2) = if train { (p.clone(), p) } else { (Vec::new(), p) };
+        gate_into(x, 2, &mut x2);
+        let (y1, mut y2) = if train { (y1, vec![0f32; rows * d]) } else { (Vec::new(), y1) };
+        norm_into(&x2, 3, &mut y2);
         let h = linear(&y2, d, &w[pk.fc1], &w[pk.fc1_b]);
-        let mut u = vec![0f32; rows * mlp];
-        u.par_chunks_mut(s * mlp).zip(h.par_chunks(s * mlp)).for_each(|(u, h)| {
-            for (u, h) in u.iter_mut().zip(h) {
-                *u = h * math::sigmoid(*h);
+        let (h, mut u) = if train { (h.clone(), h) } else { (Vec::new(), h) };
+        u.par_chunks_mut(s * mlp).for_each(|u| {
+            for v in u.iter_mut() {
+                *v *= math::sigmoid(*v);
             }
         });
         let o = linear(&u, mlp, &w[pk.fc2], &w[pk.fc2_b]);
-        let mut out = vec![0f32; rows * d];
-        out.par_chunks_mut(sd)
-            .zip(x2.par_chunks(sd).zip(o.par_chunks(sd)))
-            .enumerate()
-            .for_each(|(b, (out, (x2, o)))| gated(x2, o, mrow(m, d, b, 5), out));
-        (out, Saved { y1, qkv, probs, att, p, x2, y2, h, u, o })
+        let (o, mut out) = if train { (o.clone(), o) } else { (Vec::new(), o) };
+        gate_into(&x2, 5, &mut out);
+        let saved = train.then_some(Saved { y1, qkv, probs, att, p, x2, y2, h, u, o });
+        (out, saved)
     }
 
     /// Gradients of the input, the adaLN rows and the packed parameters for output gradient `g`.
@@ -330,8 +332,8 @@ impl CustomOp3 for BlockOp {
     ) -> candle_core::Result<(CpuStorage, Shape)> {
         let (x, m, w) = (slice(s1, l1, self.name())?, slice(s2, l2, self.name())?, slice(s3, l3, self.name())?);
         let (out, saved) = self.forward(x, m, w, self.save);
-        if self.save {
-            *self.saved.lock().map_err(|_| candle_core::Error::Msg("block: poisoned lock".into()))? = Some(saved);
+        if saved.is_some() {
+            *self.saved.lock().map_err(|_| candle_core::Error::Msg("block: poisoned lock".into()))? = saved;
         }
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
@@ -351,7 +353,10 @@ impl CustomOp3 for BlockOp {
         let saved = self.saved.lock().map_err(|_| candle_core::Error::Msg("block: poisoned lock".into()))?.take();
         let saved = match saved {
             Some(s) => s,
-            None => self.forward(xs, ms, ws, true).1,
+            None => match self.forward(xs, ms, ws, true).1 {
+                Some(s) => s,
+                None => candle_core::bail!("block: no activations for the backward pass"),
+            },
         };
         let (dx, dm, dw) = self.backward(xs, ms, ws, &saved, g);
         Ok((Some(cpu_tensor(dx, x.dims())?), Some(cpu_tensor(dm, m.dims())?), Some(cpu_tensor(dw, params.dims())?)))
