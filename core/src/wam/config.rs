@@ -177,7 +177,8 @@ impl WamConfig {
     /// is not counted (it is a few percent). A training step costs 3x this per sample (the backward
     /// pass computes two products per forward product).
     pub fn forward_flops(&self) -> f64 {
-        let (d, s, m) = (self.d_model as f64, self.sequence_len() as f64, (self.d_model * self.mlp_ratio) as f64);
+        let (d, s, m) =
+            (self.d_model as f64, self.sequence_len() as f64, (self.d_model * self.mlp_ratio) as f64);
         let n = self.tokens_per_camera() as f64;
         let td = self.token_dim() as f64;
         let per_block = s * (d * 3.0 * d + d * d + 2.0 * d * m) + 2.0 * s * s * d;

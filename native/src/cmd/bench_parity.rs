@@ -15,12 +15,12 @@ use std::path::PathBuf;
 
 use candle_core::Tensor;
 use clap::Args;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use regen_core::data::{Episode, Observation};
 use regen_core::wam::dit::{Condition, gaussian};
 use regen_core::wam::tokenizer::images_to_tensor;
 use regen_core::wam::{FlowBatch, WorldActionModel};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 
 use crate::args::parse_positive;
 use crate::model_io::{load_model, save_model, write_atomic};
@@ -74,7 +74,7 @@ pub fn run(a: ParityArgs, ui: &Ui) -> anyhow::Result<()> {
     let cond: Condition = model.condition_of(&obs, &instr)?;
     let f = model.dit().layout().len();
     let b = obs.len();
-    let noise = gaussian(&mut ChaCha8Rng::seed_from_u64(a.seed ^ 0x7769_6E), b * f, 1.0);
+    let noise = gaussian(&mut ChaCha8Rng::seed_from_u64(a.seed ^ 0x0077_696E), b * f, 1.0);
     let noise = Tensor::from_vec(noise, (b, f), model.device())?;
     let sample = model.integrate(&cond, noise.clone(), a.steps)?;
     let frames = model.decode_sample(&sample)?;
@@ -107,6 +107,9 @@ pub fn run(a: ParityArgs, ui: &Ui) -> anyhow::Result<()> {
     }
     let n_grads = expected.len() - 4;
     save(a.out.join("expected.safetensors"), expected)?;
-    ui.line(None, &format!("bench parity: batch {b}, {n_grads} gradients, {} steps -> {}", a.steps, a.out.display()));
+    ui.line(
+        None,
+        &format!("bench parity: batch {b}, {n_grads} gradients, {} steps -> {}", a.steps, a.out.display()),
+    );
     Ok(())
 }

@@ -43,7 +43,11 @@ struct Update<'a> {
 pub fn adamw(theta: &Tensor, grad: &Tensor, m: &mut [f32], v: &mut [f32], p: AdamWStep) -> Result<()> {
     let n = theta.elem_count();
     if grad.dims() != theta.dims() || m.len() != n || v.len() != n {
-        return Err(Error::Model(format!("adamw: gradient {:?} or moments do not fit {:?}", grad.dims(), theta.dims())));
+        return Err(Error::Model(format!(
+            "adamw: gradient {:?} or moments do not fit {:?}",
+            grad.dims(),
+            theta.dims()
+        )));
     }
     let grad = grad.contiguous()?;
     let host = Host::new(&grad);
@@ -58,7 +62,9 @@ impl InplaceOp1 for Update<'_> {
 
     fn cpu_fwd(&self, storage: &mut CpuStorage, layout: &Layout) -> candle_core::Result<()> {
         let CpuStorage::F32(data) = storage else { candle_core::bail!("adamw: the variable is not f32") };
-        let Some((a, b)) = layout.contiguous_offsets() else { candle_core::bail!("adamw: non-contiguous variable") };
+        let Some((a, b)) = layout.contiguous_offsets() else {
+            candle_core::bail!("adamw: non-contiguous variable")
+        };
         let theta = &mut data[a..b];
         let mut moments = self.moments.borrow_mut();
         let (m, v) = &mut *moments;

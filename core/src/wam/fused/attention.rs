@@ -131,7 +131,9 @@ impl CustomOp1 for Attention {
         let dims = Dims::of(&shape, self.heads);
         let (s, d) = (dims.s, dims.d);
         let mut out = vec![0f32; shape[0] * s * d];
-        out.par_chunks_mut(s * d).zip(qkv.par_chunks(3 * s * d)).for_each(|(o, x)| forward_sample(dims, x, o, None));
+        out.par_chunks_mut(s * d)
+            .zip(qkv.par_chunks(3 * s * d))
+            .for_each(|(o, x)| forward_sample(dims, x, o, None));
         Ok((CpuStorage::F32(out), Shape::from_dims(&[shape[0], s, d])))
     }
 

@@ -107,7 +107,14 @@ struct BlockOp {
 /// `out = x2 + mlp(ln(x2) * (1 + scale2) + shift2) * gate2`, for `x` `[B, S, d]` and `params`
 /// packed as [`Packing`] says. `save` keeps the activations for a backward pass (without it a
 /// backward pass recomputes them).
-pub fn block(x: &Tensor, m: &Tensor, params: &Tensor, shape: BlockShape, eps: f32, save: bool) -> Result<Tensor> {
+pub fn block(
+    x: &Tensor,
+    m: &Tensor,
+    params: &Tensor,
+    shape: BlockShape,
+    eps: f32,
+    save: bool,
+) -> Result<Tensor> {
     let (b, _, d) = x.dims3()?;
     let packing = Packing::new(shape);
     if d != shape.d || shape.heads == 0 || d % shape.heads != 0 {
@@ -186,9 +193,10 @@ impl BlockOp {
         let s = rows / (m.len() / (6 * d));
         let (sd, eps) = (s * d, self.eps);
         let norm_into = |x: &[f32], r: usize, out: &mut [f32]| {
-            out.par_chunks_mut(sd).zip(x.par_chunks(sd)).enumerate().for_each(|(b, (o, x))| {
-                norm::forward_rows(x, mrow(m, d, b, r), mrow(m, d, b, r + 1), eps, o)
-            })
+            out.par_chunks_mut(sd)
+                .zip(x.par_chunks(sd))
+                .enumerate()
+                .for_each(|(b, (o, x))| norm::forward_rows(x, mrow(m, d, b, r), mrow(m, d, b, r + 1), eps, o))
         };
         // `y = x + y * gate` (gate: adaLN row `r`), in place.
         let gate_into = |x: &[f32], r: usize, y: &mut [f32]| {
@@ -209,7 +217,9 @@ impl BlockOp {
                 .zip(qkv.par_chunks(3 * sd).zip(probs.par_chunks_mut(ss)))
                 .for_each(|(o, (q, p))| attention::forward_sample(dims, q, o, Some(p)));
         } else {
-            att.par_chunks_mut(sd).zip(qkv.par_chunks(3 * sd)).for_each(|(o, q)| attention::forward_sample(dims, q, o, None));
+            att.par_chunks_mut(sd)
+                .zip(qkv.par_chunks(3 * sd))
+                .for_each(|(o, q)| attention::forward_sample(dims, q, o, None));
         }
         // Each step below either keeps its input for the backward pass (`train`) or overwrites it.
         let p = linear(&att, d, &w[pk.proj], &w[pk.proj_b]);
@@ -232,7 +242,14 @@ impl BlockOp {
     }
 
     /// Gradients of the input, the adaLN rows and the packed parameters for output gradient `g`.
-    fn backward(&self, x: &[f32], m: &[f32], w: &[f32], sv: &Saved, g: &[f32]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    fn backward(
+        &self,
+        x: &[f32],
+        m: &[f32],
+        w: &[f32],
+        sv: &Saved,
+        g: &[f32],
+    ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
         let BlockShape { d, heads, mlp } = self.shape;
         let pk = Packing::new(self.shape);
         let rows = x.len() / d;
@@ -297,7 +314,8 @@ impl BlockOp {
                 .for_each(|(dq, ((q, ga), p))| attention::backward_sample(dims, q, ga, dq, Some(p)));
         }
         drop(datt);
-        let dy1 = linear_bwd(&sv.y1, d, &w[pk.qkv.clone()], &dqkv, 3 * d, &mut dw[pk.qkv.start..pk.qkv_b.end]);
+        let dy1 =
+            linear_bwd(&sv.y1, d, &w[pk.qkv.clone()], &dqkv, 3 * d, &mut dw[pk.qkv.start..pk.qkv_b.end]);
         drop(dqkv);
         // y1 = ln(x) * (1 + scale1) + shift1; x also feeds x2 directly.
         let mut dx = vec![0f32; rows * d];
@@ -330,7 +348,8 @@ impl CustomOp3 for BlockOp {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (x, m, w) = (slice(s1, l1, self.name())?, slice(s2, l2, self.name())?, slice(s3, l3, self.name())?);
+        let (x, m, w) =
+            (slice(s1, l1, self.name())?, slice(s2, l2, self.name())?, slice(s3, l3, self.name())?);
         let (out, saved) = self.forward(x, m, w, self.save);
         if saved.is_some() {
             *self.saved.lock().map_err(|_| candle_core::Error::Msg("block: poisoned lock".into()))? = saved;
@@ -350,7 +369,8 @@ impl CustomOp3 for BlockOp {
         let (hx, hm, hw, hg) = (Host::new(x), Host::new(m), Host::new(params), Host::new(&grad));
         let (xs, ms, ws, g) =
             (hx.slice(self.name())?, hm.slice(self.name())?, hw.slice(self.name())?, hg.slice(self.name())?);
-        let saved = self.saved.lock().map_err(|_| candle_core::Error::Msg("block: poisoned lock".into()))?.take();
+        let saved =
+            self.saved.lock().map_err(|_| candle_core::Error::Msg("block: poisoned lock".into()))?.take();
         let saved = match saved {
             Some(s) => s,
             None => match self.forward(xs, ms, ws, true).1 {
@@ -359,6 +379,10 @@ impl CustomOp3 for BlockOp {
             },
         };
         let (dx, dm, dw) = self.backward(xs, ms, ws, &saved, g);
-        Ok((Some(cpu_tensor(dx, x.dims())?), Some(cpu_tensor(dm, m.dims())?), Some(cpu_tensor(dw, params.dims())?)))
+        Ok((
+            Some(cpu_tensor(dx, x.dims())?),
+            Some(cpu_tensor(dm, m.dims())?),
+            Some(cpu_tensor(dw, params.dims())?),
+        ))
     }
 }

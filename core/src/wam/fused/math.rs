@@ -15,7 +15,7 @@ pub(crate) fn exp(x: f32) -> f32 {
     const ROUND: f32 = 12_582_912.0;
     // 2^23: a float in [2^23, 2^24) holds the integer part of its value in its mantissa bits.
     const MANTISSA: f32 = 8_388_608.0;
-    let x = x.max(-87.3).min(87.3);
+    let x = x.clamp(-87.3, 87.3);
     let n = (x * LOG2E + ROUND) - ROUND;
     let r = x - n * LN2_HI - n * LN2_LO;
     let p = 1.987_569_2e-4;
@@ -23,7 +23,7 @@ pub(crate) fn exp(x: f32) -> f32 {
     let p = p * r + 8.333_452e-3;
     let p = p * r + 4.166_579_6e-2;
     let p = p * r + 1.666_666_5e-1;
-    let p = p * r + 5.000_000_1e-1;
+    let p = p * r + 0.5;
     let p = p * r * r + r + 1.0;
     // 2^n from the bits of n + 127 (in [1, 254]) read out of a float's mantissa: no float-to-int
     // conversion, so the loops around it vectorise.
@@ -93,7 +93,11 @@ mod tests {
         }
         assert!(worst < 5e-7, "worst relative error {worst}");
         assert!(exp(-1e4) >= 0.0 && exp(-1e4) < 1e-37 && exp(1e4).is_finite());
-        assert!((sigmoid(0.0) - 0.5).abs() < 1e-7 && sigmoid(-200.0) < 1e-30 && (sigmoid(200.0) - 1.0).abs() < 1e-7);
+        assert!(
+            (sigmoid(0.0) - 0.5).abs() < 1e-7
+                && sigmoid(-200.0) < 1e-30
+                && (sigmoid(200.0) - 1.0).abs() < 1e-7
+        );
     }
 
     #[test]

@@ -21,10 +21,10 @@ mod adamw;
 mod attention;
 mod block;
 pub(crate) mod composed;
-mod strided;
 mod math;
 mod norm;
 mod pointwise;
+mod strided;
 
 use candle_core::{CpuStorage, Layout, Storage, StorageRef, Tensor};
 

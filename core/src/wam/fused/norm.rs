@@ -15,7 +15,10 @@ pub(super) fn apply(x: &Tensor, shift: &Tensor, scale: &Tensor, eps: f32) -> Res
     let (b, _, d) = x.dims3()?;
     for (name, t) in [("shift", shift), ("scale", scale)] {
         if t.dims() != [b, 1, d] {
-            return Err(Error::Model(format!("ln_modulate: {name} is {:?}, expected [{b}, 1, {d}]", t.dims())));
+            return Err(Error::Model(format!(
+                "ln_modulate: {name} is {:?}, expected [{b}, 1, {d}]",
+                t.dims()
+            )));
         }
     }
     Ok(x.apply_op3(shift, scale, LnModulate { eps })?)
@@ -91,7 +94,8 @@ impl CustomOp3 for LnModulate {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (x, shift, scale) = (slice(s1, l1, self.name())?, slice(s2, l2, self.name())?, slice(s3, l3, self.name())?);
+        let (x, shift, scale) =
+            (slice(s1, l1, self.name())?, slice(s2, l2, self.name())?, slice(s3, l3, self.name())?);
         let dims = l1.shape().dims();
         let (s, d) = (dims[1], dims[2]);
         let mut out = vec![0f32; x.len()];

@@ -36,12 +36,14 @@ impl CustomOp1 for Silu {
         let (hx, hg) = (Host::new(arg), Host::new(&grad));
         let (x, g) = (hx.slice(self.name())?, hg.slice(self.name())?);
         let mut dx = vec![0f32; x.len()];
-        dx.par_chunks_mut(CHUNK).zip(x.par_chunks(CHUNK).zip(g.par_chunks(CHUNK))).for_each(|(dx, (x, g))| {
-            for ((o, v), gv) in dx.iter_mut().zip(x).zip(g) {
-                let s = math::sigmoid(*v);
-                *o = gv * s * (1.0 + v * (1.0 - s));
-            }
-        });
+        dx.par_chunks_mut(CHUNK).zip(x.par_chunks(CHUNK).zip(g.par_chunks(CHUNK))).for_each(
+            |(dx, (x, g))| {
+                for ((o, v), gv) in dx.iter_mut().zip(x).zip(g) {
+                    let s = math::sigmoid(*v);
+                    *o = gv * s * (1.0 + v * (1.0 - s));
+                }
+            },
+        );
         Ok(Some(cpu_tensor(dx, arg.dims())?))
     }
 }
@@ -75,19 +77,23 @@ impl CustomOp3 for GatedAdd {
         s3: &CpuStorage,
         l3: &Layout,
     ) -> candle_core::Result<(CpuStorage, Shape)> {
-        let (x, y, gate) = (slice(s1, l1, self.name())?, slice(s2, l2, self.name())?, slice(s3, l3, self.name())?);
+        let (x, y, gate) =
+            (slice(s1, l1, self.name())?, slice(s2, l2, self.name())?, slice(s3, l3, self.name())?);
         let dims = l1.shape().dims();
         let (s, d) = (dims[1], dims[2]);
         let mut out = vec![0f32; x.len()];
-        out.par_chunks_mut(s * d).zip(x.par_chunks(s * d).zip(y.par_chunks(s * d))).zip(gate.par_chunks(d)).for_each(
-            |((o, (x, y)), g)| {
-                for ((orow, xrow), yrow) in o.chunks_exact_mut(d).zip(x.chunks_exact(d)).zip(y.chunks_exact(d)) {
+        out.par_chunks_mut(s * d)
+            .zip(x.par_chunks(s * d).zip(y.par_chunks(s * d)))
+            .zip(gate.par_chunks(d))
+            .for_each(|((o, (x, y)), g)| {
+                for ((orow, xrow), yrow) in
+                    o.chunks_exact_mut(d).zip(x.chunks_exact(d)).zip(y.chunks_exact(d))
+                {
                     for (((o, a), b), c) in orow.iter_mut().zip(xrow).zip(yrow).zip(g) {
                         *o = a + b * c;
                     }
                 }
-            },
-        );
+            });
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
 

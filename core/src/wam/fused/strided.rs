@@ -92,7 +92,10 @@ fn product(
         return;
     }
     let dst_end = dst_offset + (m - 1) * dst_rs + n;
-    assert!(dst_end <= dst.len() && (m == 1 || dst_rs >= n), "matmul: destination out of bounds or overlapping");
+    assert!(
+        dst_end <= dst.len() && (m == 1 || dst_rs >= n),
+        "matmul: destination out of bounds or overlapping"
+    );
     if k == 0 {
         if !accumulate {
             for i in 0..m {

@@ -32,7 +32,8 @@ fn check(fused: Kernel, composed: Kernel, inputs: &[Tensor], tol: f32) {
     let vars: Vec<Var> = inputs.iter().map(|t| Var::from_tensor(t).unwrap()).collect();
     let ts: Vec<Tensor> = vars.iter().map(|v| v.as_tensor().clone()).collect();
     let y = fused(&ts).unwrap();
-    let vars64: Vec<Var> = inputs.iter().map(|t| Var::from_tensor(&t.to_dtype(DType::F64).unwrap()).unwrap()).collect();
+    let vars64: Vec<Var> =
+        inputs.iter().map(|t| Var::from_tensor(&t.to_dtype(DType::F64).unwrap()).unwrap()).collect();
     let ts64: Vec<Tensor> = vars64.iter().map(|v| v.as_tensor().clone()).collect();
     let y64 = composed(&ts64).unwrap();
     let scale = max_abs(&y64).max(1.0);
@@ -62,7 +63,11 @@ fn check(fused: Kernel, composed: Kernel, inputs: &[Tensor], tol: f32) {
             };
             let h = 1e-2;
             let num = (eval(h) - eval(-h)) / (2.0 * h);
-            assert!((num - flat[k]).abs() <= 2e-2 * (1.0 + num.abs()), "input {i}[{k}]: numeric {num} vs {}", flat[k]);
+            assert!(
+                (num - flat[k]).abs() <= 2e-2 * (1.0 + num.abs()),
+                "input {i}[{k}]: numeric {num} vs {}",
+                flat[k]
+            );
         }
     }
 }
@@ -89,13 +94,26 @@ fn ln_modulate_matches_composed_and_finite_differences() {
         &[x, shift, scale],
         1e-5,
     );
-    assert!(super::ln_modulate(&randn(&[2, 3, 4], 1.0, 0), &randn(&[2, 4], 1.0, 0), &randn(&[2, 1, 4], 1.0, 0), 1e-6).is_err());
+    assert!(
+        super::ln_modulate(
+            &randn(&[2, 3, 4], 1.0, 0),
+            &randn(&[2, 4], 1.0, 0),
+            &randn(&[2, 1, 4], 1.0, 0),
+            1e-6
+        )
+        .is_err()
+    );
 }
 
 #[test]
 fn gated_add_and_silu_match_composed_and_finite_differences() {
     let (x, y, gate) = (randn(&[2, 6, 21], 1.0, 7), randn(&[2, 6, 21], 1.0, 8), randn(&[2, 1, 21], 1.0, 9));
-    check(|t| super::gated_add(&t[0], &t[1], &t[2]), |t| composed::gated_add(&t[0], &t[1], &t[2]), &[x, y, gate], 1e-6);
+    check(
+        |t| super::gated_add(&t[0], &t[1], &t[2]),
+        |t| composed::gated_add(&t[0], &t[1], &t[2]),
+        &[x, y, gate],
+        1e-6,
+    );
     let x = randn(&[5, 1000], 4.0, 10);
     check(|t| super::silu(&t[0]), |t| Ok(t[0].silu()?), &[x], 1e-6);
 }
@@ -111,7 +129,12 @@ fn non_contiguous_inputs_are_handled() {
 
 /// The block of [`super::block`] written with composed candle ops, parameters unpacked from the
 /// packed vector (the reference of the fused block).
-fn composed_block(x: &Tensor, m: &Tensor, params: &Tensor, shape: super::BlockShape) -> crate::error::Result<Tensor> {
+fn composed_block(
+    x: &Tensor,
+    m: &Tensor,
+    params: &Tensor,
+    shape: super::BlockShape,
+) -> crate::error::Result<Tensor> {
     let (d, f) = (shape.d, shape.mlp);
     let mut at = 0;
     let mut take = |dims: &[usize]| -> crate::error::Result<Tensor> {
