@@ -164,6 +164,56 @@ fn bench_sim_json_keys() {
 }
 
 #[test]
+fn bench_model_json_keys_and_parity_dump() {
+    for what in ["train", "infer"] {
+        let args =
+            ["--json", "bench", what, "--preset", "tiny", "--batch", "2", "--iters", "1", "--warmup", "0"];
+        let out = json_ok(&args);
+        for key in ["samples_per_s", "gflop_per_sample", "gflop_per_s"] {
+            assert!(out[key].as_f64().is_some_and(|v| v > 0.0), "{what} {key}: {out}");
+        }
+        assert!(out["threads"].as_u64().is_some_and(|t| t >= 1), "{out}");
+    }
+    // The real pool size follows RAYON_NUM_THREADS.
+    let out =
+        common::command(&["--json", "bench", "train", "--preset", "tiny", "--batch", "2", "--iters", "1"])
+            .env("RAYON_NUM_THREADS", "1")
+            .output()
+            .unwrap();
+    let out: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(out["threads"], 1);
+
+    let dir = tempfile::tempdir().unwrap();
+    let dump = dir.path().join("parity");
+    let model = concat!(env!("CARGO_MANIFEST_DIR"), "/models/object_base");
+    let args = [
+        "bench",
+        "parity",
+        "--model",
+        model,
+        "--batch",
+        "2",
+        "--steps",
+        "1",
+        "--out",
+        dump.to_str().unwrap(),
+    ];
+    let out = common::command(&args).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in ["model.json", "model.safetensors", "inputs.safetensors", "expected.safetensors"] {
+        assert!(dump.join(f).is_file(), "{f}");
+    }
+    let expected = fs::read(dump.join("expected.safetensors")).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&expected).unwrap();
+    let grads = st.names().iter().filter(|n| n.starts_with("grad.")).count();
+    assert!(grads > 50, "{grads} gradients");
+    for name in ["loss", "latents", "sample", "frames"] {
+        assert!(st.tensor(name).is_ok(), "{name}");
+    }
+    assert_fails(&["bench", "parity", "--model", "/no/such/model", "--out", dump.to_str().unwrap()], 2);
+}
+
+#[test]
 fn help_everywhere() {
     for args in [
         &["--help"][..],
