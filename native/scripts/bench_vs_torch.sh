@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Side-by-side CPU benchmark of ReGen's candle WAM and its PyTorch twin (native/scripts/torch_twin.py).
 #
-#   native/scripts/bench_vs_torch.sh [--json] [--reps N] [--iters N] [--warmup N]
+#   native/scripts/bench_vs_torch.sh [--json] [--reps N] [--iters N] [--warmup N] [--no-compile]
 #
 # 1. Sets up a Python venv with torch (${REGEN_TORCH_VENV:-target/torch-venv}; created and filled with
 #    `pip install torch numpy safetensors` when it lacks them).
@@ -16,13 +16,14 @@
 # Prints a table of median samples/s; with --json the last line of stdout is one JSON object:
 #   {"train":{"regen":S,"torch":S,"ratio":R,"torch_compile":S},"infer":{...},"threads":2,
 #    "threads_1":{"train":{...},"infer":{...}},"parity":{...}}
-# (top-level numbers at 2 threads; ratio = regen / torch eager; torch_compile is null when
-# torch.compile failed, with the reason in "torch_compile_error").
+# (top-level numbers at 2 threads; ratio = regen / torch eager, of the medians; ratio_paired = the
+# median of the per-rep ratios; torch_compile is null when torch.compile failed or --no-compile
+# skipped it, with the reason in "torch_compile_error").
 set -euo pipefail
 
 die() { echo "bench_vs_torch: error: $*" >&2; exit 1; }
 
-JSON=0 REPS=3 ITERS=10 WARMUP=3
+JSON=0 REPS=3 ITERS=10 WARMUP=3 COMPILE=1
 BATCH=32 STEPS=5 THREADS=(1 2)
 while [ $# -gt 0 ]; do
     case "$1" in
@@ -30,8 +31,9 @@ while [ $# -gt 0 ]; do
         --reps) REPS=${2:?--reps needs a value}; shift ;;
         --iters) ITERS=${2:?--iters needs a value}; shift ;;
         --warmup) WARMUP=${2:?--warmup needs a value}; shift ;;
+        --no-compile) COMPILE=0 ;;
         -h|--help) sed -n '2,20p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
-        *) die "unknown argument $1 (expected --json, --reps N, --iters N, --warmup N)" ;;
+        *) die "unknown argument $1 (expected --json, --reps N, --iters N, --warmup N, --no-compile)" ;;
     esac
     shift
 done
@@ -79,8 +81,10 @@ for rep in $(seq 1 "$REPS"); do
             twin=("$PY" "$TWIN" bench --config "$DUMP/model.json" --what "$what" --batch "$BATCH"
                 --iters "$ITERS" --warmup "$WARMUP" --threads "$t" --steps "$STEPS")
             OMP_NUM_THREADS=$t "${twin[@]}" >"$base.torch.$rep.out" || die "torch_twin bench $what failed"
-            OMP_NUM_THREADS=$t "${twin[@]}" --compile >"$base.compile.$rep.out" \
-                || die "torch_twin bench $what --compile failed"
+            if [ "$COMPILE" = 1 ]; then
+                OMP_NUM_THREADS=$t "${twin[@]}" --compile >"$base.compile.$rep.out" \
+                    || die "torch_twin bench $what --compile failed"
+            fi
         done
     done
 done
@@ -112,7 +116,12 @@ def cell(what, t):
     med = lambda rs: statistics.median(r["samples_per_s"] for r in rs)
     regen, torch = med(runs["regen"]), med(runs["torch"])
     errors = [r["error"] for r in runs["compile"] if "error" in r]
-    out = {"regen": regen, "torch": torch, "ratio": regen / torch,
+    if not runs["compile"]:
+        errors = ["skipped (--no-compile)"]
+    # Ratio of each rep's regen and torch runs, which ran seconds apart: steadier than the ratio of
+    # medians on a host whose speed drifts.
+    paired = statistics.median(a["samples_per_s"] / b["samples_per_s"] for a, b in zip(runs["regen"], runs["torch"]))
+    out = {"regen": regen, "torch": torch, "ratio": regen / torch, "ratio_paired": paired,
            "torch_compile": None if errors else med(runs["compile"])}
     if errors:
         out["torch_compile_error"] = errors[0]
@@ -122,9 +131,10 @@ table = {t: {what: cell(what, t) for what in ("train", "infer")} for t in thread
 print(f"{'threads':>7}  {'what':<5}  {'regen':>9}  {'torch eager':>11}  {'torch.compile':>13}  {'regen/eager':>11}   (samples/s, medians)")
 for t in threads:
     for what, c in table[t].items():
-        tc = "failed" if c["torch_compile"] is None else f"{c['torch_compile']:.1f}"
+        skipped = c.get("torch_compile_error", "").startswith("skipped")
+        tc = f"{c['torch_compile']:.1f}" if c["torch_compile"] is not None else "skipped" if skipped else "failed"
         print(f"{t:>7}  {what:<5}  {c['regen']:>9.1f}  {c['torch']:>11.1f}  {tc:>13}  {c['ratio']:>11.2f}")
-        if "torch_compile_error" in c:
+        if "torch_compile_error" in c and not skipped:
             print(f"         torch.compile failed: {c['torch_compile_error']}")
 if as_json:
     top = max(threads)
