@@ -116,7 +116,7 @@ impl Lin {
             let rows = dims[..dims.len() - 1].iter().product::<usize>();
             let y = self.forward(&x.reshape((rows, dims[dims.len() - 1]))?)?;
             let mut out = dims.to_vec();
-            *out.last_mut().unwrap_or(&mut 0) = y.dim(1)?;
+            out[dims.len() - 1] = y.dim(1)?;
             return Ok(y.reshape(out)?);
         }
         let y = self.inner.forward(x)?;

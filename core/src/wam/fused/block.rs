@@ -19,8 +19,9 @@ use candle_core::{CpuStorage, CustomOp3, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
 use super::attention::{self, Dims};
+use super::pointwise::{gated_bwd, gated_in_place, silu_bwd_in_place, silu_in_place};
 use super::strided::{View, matmul_parallel};
-use super::{Host, cpu_tensor, math, norm, slice};
+use super::{Host, cpu_tensor, norm, slice};
 use crate::error::{Error, Result};
 
 /// Widths of a block.
@@ -162,27 +163,6 @@ fn mrow(m: &[f32], d: usize, b: usize, r: usize) -> &[f32] {
     &m[(b * 6 + r) * d..][..d]
 }
 
-/// `y = x + y * gate` over rows of width `gate.len()`, in place.
-fn gated_in_place(x: &[f32], gate: &[f32], y: &mut [f32]) {
-    let d = gate.len();
-    for (y, x) in y.chunks_exact_mut(d).zip(x.chunks_exact(d)) {
-        for ((y, x), g) in y.iter_mut().zip(x).zip(gate) {
-            *y = x + *y * g;
-        }
-    }
-}
-
-/// For `out = x + y * gate` with output gradient `g`: `dy = g * gate`, `dgate += sum_rows(g * y)`.
-fn gated_bwd(y: &[f32], gate: &[f32], g: &[f32], dy: &mut [f32], dgate: &mut [f32]) {
-    let d = gate.len();
-    for ((dy, y), g) in dy.chunks_exact_mut(d).zip(y.chunks_exact(d)).zip(g.chunks_exact(d)) {
-        for j in 0..d {
-            dy[j] = g[j] * gate[j];
-            dgate[j] += g[j] * y[j];
-        }
-    }
-}
-
 impl BlockOp {
     /// The block's output, and with `train` the activations a backward pass needs (without it,
     /// buffers are reused in place as soon as they are dead).
@@ -229,11 +209,7 @@ impl BlockOp {
         norm_into(&x2, 3, &mut y2);
         let h = linear(&y2, d, &w[pk.fc1], &w[pk.fc1_b]);
         let (h, mut u) = if train { (h.clone(), h) } else { (Vec::new(), h) };
-        u.par_chunks_mut(s * mlp).for_each(|u| {
-            for v in u.iter_mut() {
-                *v *= math::sigmoid(*v);
-            }
-        });
+        u.par_chunks_mut(s * mlp).for_each(silu_in_place);
         let o = linear(&u, mlp, &w[pk.fc2], &w[pk.fc2_b]);
         let (o, mut out) = if train { (o.clone(), o) } else { (Vec::new(), o) };
         gate_into(&x2, 5, &mut out);
@@ -270,12 +246,7 @@ impl BlockOp {
         let mut du = linear_bwd(&sv.u, mlp, &w[pk.fc2.clone()], &d_o, d, &mut dw[pk.fc2.start..pk.fc2_b.end]);
         drop(d_o);
         // u = silu(h).
-        du.par_chunks_mut(s * mlp).zip(sv.h.par_chunks(s * mlp)).for_each(|(du, h)| {
-            for (g, h) in du.iter_mut().zip(h) {
-                let sg = math::sigmoid(*h);
-                *g *= sg * (1.0 + h * (1.0 - sg));
-            }
-        });
+        du.par_chunks_mut(s * mlp).zip(sv.h.par_chunks(s * mlp)).for_each(|(du, h)| silu_bwd_in_place(h, du));
         let dy2 = linear_bwd(&sv.y2, d, &w[pk.fc1.clone()], &du, mlp, &mut dw[pk.fc1.start..pk.fc1_b.end]);
         drop(du);
         // y2 = ln(x2) * (1 + scale2) + shift2; x2 also feeds the output directly.

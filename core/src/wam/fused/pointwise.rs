@@ -9,6 +9,42 @@ use crate::error::{Error, Result};
 /// Elements per parallel task of the element-wise loops.
 const CHUNK: usize = 1 << 14;
 
+/// `y = x + y * gate` over rows of width `gate.len()`, in place.
+pub(super) fn gated_in_place(x: &[f32], gate: &[f32], y: &mut [f32]) {
+    let d = gate.len();
+    for (y, x) in y.chunks_exact_mut(d).zip(x.chunks_exact(d)) {
+        for ((y, x), g) in y.iter_mut().zip(x).zip(gate) {
+            *y = x + *y * g;
+        }
+    }
+}
+
+/// For `out = x + y * gate` with output gradient `g`: `dy = g * gate`, `dgate += sum_rows(g * y)`.
+pub(super) fn gated_bwd(y: &[f32], gate: &[f32], g: &[f32], dy: &mut [f32], dgate: &mut [f32]) {
+    let d = gate.len();
+    for ((dy, y), g) in dy.chunks_exact_mut(d).zip(y.chunks_exact(d)).zip(g.chunks_exact(d)) {
+        for j in 0..d {
+            dy[j] = g[j] * gate[j];
+            dgate[j] += g[j] * y[j];
+        }
+    }
+}
+
+/// `x = silu(x)`, in place.
+pub(super) fn silu_in_place(x: &mut [f32]) {
+    for v in x.iter_mut() {
+        *v *= math::sigmoid(*v);
+    }
+}
+
+/// For `silu(x)` with output gradient `g`: `g = g * silu'(x)`, in place.
+pub(super) fn silu_bwd_in_place(x: &[f32], g: &mut [f32]) {
+    for (g, v) in g.iter_mut().zip(x) {
+        let s = math::sigmoid(*v);
+        *g *= s * (1.0 + v * (1.0 - s));
+    }
+}
+
 struct Silu;
 
 pub(super) fn silu(x: &Tensor) -> Result<Tensor> {
@@ -22,12 +58,8 @@ impl CustomOp1 for Silu {
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> candle_core::Result<(CpuStorage, Shape)> {
         let x = slice(storage, layout, self.name())?;
-        let mut out = vec![0f32; x.len()];
-        out.par_chunks_mut(CHUNK).zip(x.par_chunks(CHUNK)).for_each(|(o, x)| {
-            for (y, v) in o.iter_mut().zip(x) {
-                *y = v * math::sigmoid(*v);
-            }
-        });
+        let mut out = x.to_vec();
+        out.par_chunks_mut(CHUNK).for_each(silu_in_place);
         Ok((CpuStorage::F32(out), layout.shape().clone()))
     }
 
@@ -35,15 +67,8 @@ impl CustomOp1 for Silu {
         let grad = grad.contiguous()?;
         let (hx, hg) = (Host::new(arg), Host::new(&grad));
         let (x, g) = (hx.slice(self.name())?, hg.slice(self.name())?);
-        let mut dx = vec![0f32; x.len()];
-        dx.par_chunks_mut(CHUNK).zip(x.par_chunks(CHUNK).zip(g.par_chunks(CHUNK))).for_each(
-            |(dx, (x, g))| {
-                for ((o, v), gv) in dx.iter_mut().zip(x).zip(g) {
-                    let s = math::sigmoid(*v);
-                    *o = gv * s * (1.0 + v * (1.0 - s));
-                }
-            },
-        );
+        let mut dx = g.to_vec();
+        dx.par_chunks_mut(CHUNK).zip(x.par_chunks(CHUNK)).for_each(|(dx, x)| silu_bwd_in_place(x, dx));
         Ok(Some(cpu_tensor(dx, arg.dims())?))
     }
 }
@@ -81,19 +106,10 @@ impl CustomOp3 for GatedAdd {
             (slice(s1, l1, self.name())?, slice(s2, l2, self.name())?, slice(s3, l3, self.name())?);
         let dims = l1.shape().dims();
         let (s, d) = (dims[1], dims[2]);
-        let mut out = vec![0f32; x.len()];
+        let mut out = y.to_vec();
         out.par_chunks_mut(s * d)
-            .zip(x.par_chunks(s * d).zip(y.par_chunks(s * d)))
-            .zip(gate.par_chunks(d))
-            .for_each(|((o, (x, y)), g)| {
-                for ((orow, xrow), yrow) in
-                    o.chunks_exact_mut(d).zip(x.chunks_exact(d)).zip(y.chunks_exact(d))
-                {
-                    for (((o, a), b), c) in orow.iter_mut().zip(xrow).zip(yrow).zip(g) {
-                        *o = a + b * c;
-                    }
-                }
-            });
+            .zip(x.par_chunks(s * d).zip(gate.par_chunks(d)))
+            .for_each(|(o, (x, g))| gated_in_place(x, g, o));
         Ok((CpuStorage::F32(out), l1.shape().clone()))
     }
 
@@ -114,14 +130,7 @@ impl CustomOp3 for GatedAdd {
         dy.par_chunks_mut(s * d)
             .zip(dgate.par_chunks_mut(d))
             .zip(ys.par_chunks(s * d).zip(g.par_chunks(s * d)).zip(gs.par_chunks(d)))
-            .for_each(|((dy, dgt), ((y, g), gt))| {
-                for ((dyr, yr), gr) in dy.chunks_exact_mut(d).zip(y.chunks_exact(d)).zip(g.chunks_exact(d)) {
-                    for j in 0..d {
-                        dyr[j] = gr[j] * gt[j];
-                        dgt[j] += gr[j] * yr[j];
-                    }
-                }
-            });
+            .for_each(|((dy, dgt), ((y, g), gt))| gated_bwd(y, gt, g, dy, dgt));
         Ok((Some(grad.clone()), Some(cpu_tensor(dy, &[b, s, d])?), Some(cpu_tensor(dgate, &[b, 1, d])?)))
     }
 }
