@@ -178,6 +178,31 @@ class Block(nn.Module):
         return x + self.fc2(F.silu(self.fc1(y))) * m[:, 5:6]
 
 
+def shared_cell_embedding(grid, d, chunk):
+    """`[1, S, d]`: the fixed 2-D sin-cos embedding of every latent cell (row in the first half of the
+    features, column in the second, alternating sin and cos of the position times 100^(-k/(d/4))),
+    the same for a cell's current and future token and for both cameras; zeros elsewhere."""
+    n = grid * grid
+    seq = 2 * n + 2 + chunk + 2 * n + 2
+    quarter = max(d // 4, 1)
+    out = torch.zeros(seq, d)
+    k = torch.arange(quarter, dtype=torch.float32)
+    freq = 1.0 / torch.pow(torch.tensor(100.0), k / quarter)
+    target = 2 * n + 2 + chunk
+    for i in range(n):
+        e = torch.zeros(d)
+        for half, pos in ((0, i // grid), (1, i % grid)):
+            a = pos * freq
+            base = half * (d // 2) + 2 * k.long()
+            keep = base + 1 < d
+            e[base[keep]] = torch.sin(a[keep])
+            e[base[keep] + 1] = torch.cos(a[keep])
+        for cam in range(2):
+            out[cam * n + i] = e
+            out[target + cam * n + i] = e
+    return out.reshape(1, seq, d)
+
+
 class Dit(nn.Module):
     """The flow-matching transformer: velocity `[B, F]` of noisy targets `x` at flow times `t`.
 
@@ -204,6 +229,8 @@ class Dit(nn.Module):
         self.in_value = nn.Linear(1, d)
         seq = (2 * n + 2) + (lay.chunk + 2 * n + 2)
         self.pos = nn.Parameter(0.02 * torch.randn(1, seq, d))
+        fixed = shared_cell_embedding(lay.side // lay.patch, d, lay.chunk) if cfg.get("shared_pos_2d") else None
+        self.register_buffer("pos_fixed", fixed, persistent=False)
         self.modulation = nn.Linear(d, (6 * cfg["layers"] + 2) * d)
         mlp = d * cfg["mlp_ratio"]
         self.blocks = nn.ModuleList(Block(d, cfg["heads"], mlp) for _ in range(cfg["layers"]))
@@ -235,6 +262,8 @@ class Dit(nn.Module):
             self.in_value(value),
         ]
         h = torch.cat(tokens, 1) + self.pos
+        if self.pos_fixed is not None:
+            h = h + self.pos_fixed
         for i, block in enumerate(self.blocks):
             h = block(h, m[:, 6 * i : 6 * i + 6])
         last = 6 * len(self.blocks)
@@ -342,11 +371,27 @@ def integrate(dit, cond, noise, steps):
     return x
 
 
-def decode_sample(decode, layout, x):
-    """Future frames `[2B, 3, R, R]` of flat predictions: latents clamped to [-1, 1] and decoded
-    (`decode` is the tokenizer's, possibly compiled)."""
-    lat = x[:, layout.action_len : layout.proprio_offset]
-    lat = lat.reshape(2 * x.shape[0], layout.tokens, layout.token_dim).clamp(-1, 1)
+def time_alpha(cfg):
+    """The `alpha` of a `noisy_beta` flow-time distribution, or None for uniform times."""
+    ts = cfg.get("time_sampling", "uniform")
+    return ts["noisy_beta"]["alpha"] if isinstance(ts, dict) and "noisy_beta" in ts else None
+
+
+def residual_scale(cfg):
+    """The divisor of a residual future-latent target, or None for absolute targets."""
+    target = cfg.get("future_target", "absolute")
+    return target["residual"]["scale"] if isinstance(target, dict) and "residual" in target else None
+
+
+def decode_sample(decode, layout, x, cond_latents, scale):
+    """Future frames `[2B, 3, R, R]` of flat predictions made under condition tokens `cond_latents`:
+    a residual prediction (`scale` not None) is added to the current tokens, then the latents are
+    clamped to [-1, 1] and decoded (`decode` is the tokenizer's, possibly compiled)."""
+    b = x.shape[0]
+    lat = x[:, layout.action_len : layout.proprio_offset].reshape(b, 2 * layout.tokens, layout.token_dim)
+    if scale is not None:
+        lat = cond_latents + lat * scale
+    lat = lat.reshape(2 * b, layout.tokens, layout.token_dim).clamp(-1, 1)
     return decode(unpatchify(lat, layout.patch, layout.channels, layout.side))
 
 
@@ -437,7 +482,8 @@ def parity(args):
         }
         for name, cols in parts.items():
             check(name, max_abs(sample[:, cols], ref[:, cols]), TOL_ACTIONS if name == "sample_action" else None)
-        check("frames", max_abs(decode_sample(tokenizer.decode, lay, sample), expected["frames"]), None)
+        frames = decode_sample(tokenizer.decode, lay, sample, cond[0], residual_scale(cfg))
+        check("frames", max_abs(frames, expected["frames"]), None)
 
     results["pass"] = ok
     print("PARITY PASS" if ok else "PARITY FAIL")
@@ -493,7 +539,8 @@ def bench(args):
 
 def train_step(cfg, dit, compile_, b, text, proprio):
     """One `Trainer::step`: loss, backward, global grad-norm clipping, AdamW (constant learning rate:
-    the Rust warm-up schedule does not change the cost). Fresh noise and times per step."""
+    the Rust warm-up schedule does not change the cost), EMA update. Fresh noise and times per step,
+    times drawn as the config's `time_sampling` says."""
     lay = dit.layout
     cond = (torch.rand(b, 2 * lay.tokens, lay.token_dim) * 2 - 1, proprio, text)
     x1 = torch.rand(b, lay.len) * 2 - 1
@@ -501,14 +548,27 @@ def train_step(cfg, dit, compile_, b, text, proprio):
     model = torch.compile(dit) if compile_ else dit
     opt = torch.optim.AdamW(dit.parameters(), lr=LR, betas=BETAS, eps=ADAM_EPS, weight_decay=WEIGHT_DECAY)
 
+    params = [p for p in dit.parameters() if p.requires_grad]
+    ema = [p.detach().clone() for p in params]
+    alpha = time_alpha(cfg)
+    updates = 0
+
     def step():
-        loss = flow_loss(model, weights, cond, x1, torch.randn(b, lay.len), torch.rand(b))
+        nonlocal updates
+        u = torch.rand(b)
+        t = u if alpha is None else 1 - (1 - u).pow(1 / alpha)
+        loss = flow_loss(model, weights, cond, x1, torch.randn(b, lay.len), t)
         if not math.isfinite(loss.item()):
             raise RuntimeError(f"non-finite loss {loss.item()}")
         opt.zero_grad(set_to_none=True)
         loss.backward()
         nn.utils.clip_grad_norm_(dit.parameters(), GRAD_CLIP)
         opt.step()
+        # EMA of the weights, as the Rust trainer keeps (decay warm-up 1 - (1 + k)^-0.75).
+        decay = min(0.9999, 1 - (1 + updates) ** -0.75)
+        with torch.no_grad():
+            torch._foreach_lerp_(ema, params, 1 - decay)
+        updates += 1
 
     return step
 
@@ -527,7 +587,7 @@ def predict_step(cfg, dit, tokenizer, compile_, b, text, proprio, steps):
         z = encode(images.permute(0, 3, 1, 2).float() / 255)
         cond = (condition_tokens(lay, z), proprio, text)
         x = integrate(model, cond, torch.randn(b, lay.len), steps)
-        frames = decode_sample(decode, lay, x)
+        frames = decode_sample(decode, lay, x, cond[0], residual_scale(cfg))
         rgb8 = (frames.clamp(0, 1) * 255).round().to(torch.uint8).permute(0, 2, 3, 1).contiguous()
         return rgb8, x.tolist()
 

@@ -29,6 +29,14 @@ pub fn parse_noise(s: &str) -> Result<f32, String> {
     }
 }
 
+/// `--exec-horizon`: 1 ..= the chunk length.
+pub fn parse_horizon(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(v) if (1..=regen_core::wam::CHUNK).contains(&v) => Ok(v),
+        _ => Err(format!("`{s}` is not an execution horizon (1 to {} actions)", regen_core::wam::CHUNK)),
+    }
+}
+
 /// A positive count.
 pub fn parse_positive(s: &str) -> Result<usize, String> {
     match s.parse::<usize>() {

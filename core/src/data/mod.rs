@@ -24,4 +24,4 @@ pub use mcap_info::{ChannelSummary, McapSummary, describe};
 pub use mcap_read::{MAX_IMAGE_SIDE, read_episode};
 pub use mcap_scan::MAX_RECORD_BYTES;
 pub use mcap_write::{episode_to_bytes, step_time_ns, write_episode};
-pub use stats::{DimStats, NormStats, StatsAccumulator};
+pub use stats::{DimStats, MIN_HALF_RANGE, NormMode, NormStats, StatsAccumulator};

@@ -1,11 +1,18 @@
-//! Per-dimension normalisation statistics of actions and proprio (DESIGN.md §5).
+//! Per-dimension normalisation statistics of actions and proprio.
 //!
-//! [`NormStats::normalize_action`] and friends map each dimension affinely so that its 1st
-//! percentile goes to -1 and its 99th percentile to +1, then clamp to [-1, 1] (the usual
-//! robot-learning choice: robust to outliers, unlike min/max). A dimension whose q01 and q99
-//! coincide (a constant) normalises to 0 and denormalises to that constant.
+//! [`NormStats::normalize_action`] and friends map each dimension affinely to [-1, 1]. Two modes
+//! ([`NormMode`]):
+//! - [`NormMode::MinMax`] (what [`NormStats::from_episodes`] computes, as LeRobot's MIN_MAX): the
+//!   dimension's minimum goes to -1 and its maximum to +1, without clipping, so every action of the
+//!   training data keeps its value. A near-constant dimension (half-range below
+//!   [`MIN_HALF_RANGE`]) gets the fixed half-range [`MIN_HALF_RANGE`] around its centre instead,
+//!   so jitter is not stretched into a large target.
+//! - [`NormMode::Quantile`] (checkpoints written before min/max existed): the 1st percentile goes
+//!   to -1 and the 99th to +1, clamped to [-1, 1]; a dimension whose q01 and q99 coincide
+//!   normalises to 0. Rare large commands are cut, which is why it is no longer the default.
+//!
 //! [`NormStats::denormalize_action`] is the inverse on [-1, 1] (inputs are clamped first), so
-//! `denormalize(normalize(x)) == x` for every `x` in `[q01, q99]`.
+//! `denormalize(normalize(x)) == x` for every `x` inside the normalised range.
 
 use serde::{Deserialize, Serialize};
 
@@ -17,9 +24,26 @@ pub const ACTION_DIM: usize = 7;
 /// Number of proprio dimensions.
 pub const PROPRIO_DIM: usize = 9;
 
+/// Smallest half-range of a [`NormMode::MinMax`] dimension, in the dimension's units.
+pub const MIN_HALF_RANGE: f32 = 1e-2;
+
+/// How [`DimStats`] maps a dimension to [-1, 1] (see the module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum NormMode {
+    /// q01 -> -1, q99 -> +1, clamped (statistics files without a `mode` read back as this).
+    #[default]
+    Quantile,
+    /// min -> -1, max -> +1, not clamped, with a floor on the half-range.
+    MinMax,
+}
+
 /// Statistics of one vector quantity, one entry per dimension.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DimStats {
+    /// How [`Self::normalize`] maps each dimension.
+    #[serde(default)]
+    pub mode: NormMode,
     /// Minimum.
     pub min: Vec<f32>,
     /// Maximum.
@@ -49,6 +73,7 @@ impl DimStats {
     fn from_columns(columns: &mut [Vec<f32>]) -> DimStats {
         let d = columns.len();
         let mut s = DimStats {
+            mode: NormMode::MinMax,
             min: Vec::with_capacity(d),
             max: Vec::with_capacity(d),
             mean: Vec::with_capacity(d),
@@ -91,22 +116,38 @@ impl DimStats {
         Ok(())
     }
 
-    /// Maps `x` (in place) to [-1, 1] per dimension: q01 -> -1, q99 -> +1, clamped.
+    /// The values of dimension `d` that map to -1 and +1.
+    pub fn bounds(&self, d: usize) -> (f32, f32) {
+        match self.mode {
+            NormMode::Quantile => (self.q01[d], self.q99[d]),
+            NormMode::MinMax => {
+                let centre = 0.5 * (self.min[d] + self.max[d]);
+                let half = (0.5 * (self.max[d] - self.min[d])).max(MIN_HALF_RANGE);
+                (centre - half, centre + half)
+            }
+        }
+    }
+
+    /// Maps `x` (in place) to [-1, 1] per dimension (see the module docs for each mode).
     pub fn normalize(&self, x: &mut [f32]) {
-        for ((v, &lo), &hi) in x.iter_mut().zip(&self.q01).zip(&self.q99) {
+        for (d, v) in x.iter_mut().enumerate().take(self.dim()) {
+            let (lo, hi) = self.bounds(d);
             let range = hi - lo;
-            *v = if range > f32::EPSILON * lo.abs().max(hi.abs()).max(1.0) {
-                (2.0 * (*v - lo) / range - 1.0).clamp(-1.0, 1.0)
-            } else {
-                0.0
+            *v = match self.mode {
+                NormMode::MinMax => 2.0 * (*v - lo) / range - 1.0,
+                NormMode::Quantile if range > f32::EPSILON * lo.abs().max(hi.abs()).max(1.0) => {
+                    (2.0 * (*v - lo) / range - 1.0).clamp(-1.0, 1.0)
+                }
+                NormMode::Quantile => 0.0,
             };
         }
     }
 
-    /// Inverse of [`Self::normalize`] (in place): `y` is clamped to [-1, 1], then -1 -> q01,
-    /// +1 -> q99.
+    /// Inverse of [`Self::normalize`] (in place): `y` is clamped to [-1, 1], then mapped back to
+    /// the dimension's range.
     pub fn denormalize(&self, y: &mut [f32]) {
-        for ((v, &lo), &hi) in y.iter_mut().zip(&self.q01).zip(&self.q99) {
+        for (d, v) in y.iter_mut().enumerate().take(self.dim()) {
+            let (lo, hi) = self.bounds(d);
             let t = (v.clamp(-1.0, 1.0) + 1.0) * 0.5;
             *v = lo + t * (hi - lo);
         }
@@ -300,7 +341,9 @@ mod tests {
     fn interpolated_quantile() {
         // 0, 10, 20: q01 at position 0.02 -> 0.2, q99 at 1.98 -> 19.8.
         let acc = acc_of(3, |i| ([i as f32 * 10.0; 7], [0.0; 9]));
-        let s = acc.finish().expect("stats");
+        let mut s = acc.finish().expect("stats");
+        s.action.mode = NormMode::Quantile;
+        s.proprio.mode = NormMode::Quantile;
         assert!((s.action.q01[0] - 0.2).abs() < 1e-6);
         assert!((s.action.q99[0] - 19.8).abs() < 1e-5);
         // Constant dimension.
@@ -309,15 +352,64 @@ mod tests {
         assert_eq!(s.denormalize_proprio(&[0.7; 9]), [0.0; 9]);
     }
 
+    fn ramp_data(i: usize) -> ([f32; 7], [f32; 9]) {
+        let t = i as f32 / 499.0;
+        let a = [t * 2.0 - 1.0, t * 0.1, -t, t * t, 3.0 * t, 0.5, if i % 2 == 0 { -1.0 } else { 1.0 }];
+        let p = [t, t * 0.5 + 0.2, t - 0.3, 0.0, 0.0, 0.7 * t, 0.7, 0.04 * t, 0.04 * t];
+        (a, p)
+    }
+
+    #[test]
+    fn min_max_keeps_every_training_action() {
+        // A rare large command (sample 0) that the 99th percentile would cut, and a near-constant
+        // jittering dimension (index 3).
+        let data = |i: usize| {
+            let t = i as f32 / 499.0;
+            let big = if i == 0 { 0.9 } else { 0.1 * t };
+            let jitter = if i % 2 == 0 { 0.003 } else { -0.003 };
+            ([big, t - 0.5, -t, jitter, 0.0, 0.5, if i % 3 == 0 { -1.0 } else { 1.0 }], [t; 9])
+        };
+        let s = acc_of(500, data).finish().expect("stats");
+        assert_eq!(s.action.mode, NormMode::MinMax);
+        for i in 0..500 {
+            let (a, p) = data(i);
+            let n = s.normalize_action(&a);
+            assert!(n.iter().all(|v| (-1.0 - 1e-6..=1.0 + 1e-6).contains(v)), "{n:?}");
+            let back = s.denormalize_action(&n);
+            for (x, y) in a.iter().zip(&back) {
+                assert!((x - y).abs() < 1e-5, "sample {i}: {a:?} vs {back:?}");
+            }
+            let back = s.denormalize_proprio(&s.normalize_proprio(&p));
+            assert!(p.iter().zip(&back).all(|(x, y)| (x - y).abs() < 1e-5));
+        }
+        // The rare command keeps its value (the quantile mode cut it to q99).
+        assert_eq!(s.normalize_action(&data(0).0)[0], 1.0);
+        let mut q = s.clone();
+        q.action.mode = NormMode::Quantile;
+        assert!(q.denormalize_action(&q.normalize_action(&data(0).0))[0] < 0.2);
+        // Near-constant dimensions keep the fixed half-range: jitter stays small, constants map to 0.
+        assert!((s.normalize_action(&data(0).0)[3] - 0.003 / MIN_HALF_RANGE).abs() < 1e-4);
+        assert_eq!(s.normalize_action(&data(0).0)[4], 0.0);
+        assert_eq!(s.denormalize_action(&[0.0; 7])[4], 0.0);
+        // Beyond the data range nothing is clamped on the way in.
+        assert!(s.normalize_action(&[2.0, 0.0, 0.0, 0.0, 0.0, 0.5, 1.0])[0] > 1.0);
+    }
+
+    #[test]
+    fn stats_without_a_mode_read_back_as_quantile() {
+        let s = acc_of(10, |i| ([i as f32; 7], [-(i as f32); 9])).finish().expect("stats");
+        let mut v: serde_json::Value = serde_json::from_str(&s.to_json().expect("json")).expect("value");
+        v["action"].as_object_mut().expect("object").remove("mode");
+        let old = NormStats::from_json(&v.to_string()).expect("old stats");
+        assert_eq!(old.action.mode, NormMode::Quantile);
+        assert_eq!(old.proprio.mode, NormMode::MinMax);
+    }
+
     #[test]
     fn normalize_round_trip_and_clamp() {
-        let acc = acc_of(500, |i| {
-            let t = i as f32 / 499.0;
-            let a = [t * 2.0 - 1.0, t * 0.1, -t, t * t, 3.0 * t, 0.5, if i % 2 == 0 { -1.0 } else { 1.0 }];
-            let p = [t, t * 0.5 + 0.2, t - 0.3, 0.0, 0.0, 0.7 * t, 0.7, 0.04 * t, 0.04 * t];
-            (a, p)
-        });
-        let s = acc.finish().expect("stats");
+        let mut s = acc_of(500, ramp_data).finish().expect("stats");
+        s.action.mode = NormMode::Quantile;
+        s.proprio.mode = NormMode::Quantile;
         let a = [0.1, 0.05, -0.5, 0.3, 1.5, 0.5, 1.0];
         let n = s.normalize_action(&a);
         assert!(n.iter().all(|v| (-1.0..=1.0).contains(v)));

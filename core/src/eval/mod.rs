@@ -41,6 +41,13 @@ pub use rollout::{EvalProgress, TrialResult, evaluate, trial_seed};
 pub const DEFAULT_TRIALS: usize = 50;
 /// Environments per model call by default.
 pub const DEFAULT_MAX_BATCH: usize = 50;
+/// Actions executed per predicted chunk by default before re-planning (see
+/// [`EvalConfig::exec_horizon`]).
+pub const DEFAULT_EXEC_HORIZON: usize = 8;
+
+fn default_exec_horizon() -> usize {
+    DEFAULT_EXEC_HORIZON
+}
 
 /// What to evaluate, and how.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -65,6 +72,10 @@ pub struct EvalConfig {
     pub record: bool,
     /// Continual-learning stage written into recorded rollouts.
     pub stage: u32,
+    /// Actions of each predicted chunk executed before the model is called again (1 ..= the chunk
+    /// length; a longer horizon is cut to the chunk). Diffusion Policy and LeRobot execute 8 of 16.
+    #[serde(default = "default_exec_horizon")]
+    pub exec_horizon: usize,
 }
 
 impl EvalConfig {
@@ -82,6 +93,7 @@ impl EvalConfig {
             step_budget: None,
             record: false,
             stage: 0,
+            exec_horizon: DEFAULT_EXEC_HORIZON,
         }
     }
 
@@ -104,6 +116,9 @@ impl EvalConfig {
         }
         if self.max_batch == 0 {
             return Err(Error::InvalidArgument("the batch size must be at least 1".into()));
+        }
+        if self.exec_horizon == 0 {
+            return Err(Error::InvalidArgument("the execution horizon must be at least 1 action".into()));
         }
         if self.budget() == 0 {
             return Err(Error::InvalidArgument("the step budget must be at least 1".into()));

@@ -106,10 +106,10 @@ impl Env {
         self.success || self.steps >= budget
     }
 
-    /// Executes the whole chunk, stopping at success or at the budget.
-    fn run_chunk(&mut self, pred: &Prediction, budget: u32, record: bool) {
+    /// Executes the first `horizon` actions of the chunk, stopping at success or at the budget.
+    fn run_chunk(&mut self, pred: &Prediction, horizon: usize, budget: u32, record: bool) {
         self.last_value = pred.value;
-        for a in &pred.actions {
+        for a in pred.actions.iter().take(horizon) {
             if self.finished(budget) {
                 break;
             }
@@ -230,7 +230,7 @@ pub async fn evaluate(
             return Err(Error::Model("the model returned an empty action chunk".into()));
         }
         for (env, pred) in live.iter_mut().zip(&preds) {
-            env.run_chunk(pred, budget, cfg.record);
+            env.run_chunk(pred, cfg.exec_horizon, budget, cfg.record);
         }
         rounds += 1;
 

@@ -43,7 +43,9 @@ impl Oracle {
                 let init = cfg.suite.init_state(TaskId(t), cfg.split, cfg.first_init + k).unwrap();
                 let run = run_expert(&task, init, cfg.budget(), 0.0, 7);
                 let mut world = task.build_world(init);
-                for (i, (state, _)) in run.states.iter().zip(&run.actions).enumerate().step_by(CHUNK) {
+                for (i, (state, _)) in
+                    run.states.iter().zip(&run.actions).enumerate().step_by(cfg.exec_horizon)
+                {
                     world.set_state(state);
                     let rest: Vec<[f32; 7]> = run.actions[i..].iter().take(CHUNK).copied().collect();
                     let key = (task.instruction.to_string(), bits(&world.proprio()));
@@ -223,6 +225,32 @@ fn same_config_same_rollouts_and_the_budget_holds() {
         let back = read_episode(&episode_to_bytes(ep).unwrap()).unwrap();
         assert_eq!(back.steps.len(), ep.steps.len());
         assert_eq!(back.meta.source, Source::Rollout);
+    }
+}
+
+#[test]
+fn exec_horizon_sets_the_replanning_interval() {
+    for k in [1, 3, 8, 16, 40] {
+        let cfg = EvalConfig { step_budget: Some(20), exec_horizon: k, ..goal_cfg(vec![3], 1) };
+        let mut r = renderer();
+        let mut rounds = 0;
+        let report = evaluate_blocking(&Zero, &mut r, &cfg, &mut |p| {
+            rounds = rounds.max(p.rounds);
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(report.tasks[0].mean_steps, 20.0);
+        // A horizon beyond the chunk executes the whole chunk.
+        assert_eq!(rounds, 20usize.div_ceil(k.min(CHUNK)), "exec horizon {k}");
+    }
+    assert!(EvalConfig { exec_horizon: 0, ..goal_cfg(vec![3], 1) }.validate().is_err());
+    // The expert's actions replayed 4 at a time reach the expert's outcome.
+    let cfg = EvalConfig { exec_horizon: 4, ..goal_cfg(vec![2], 2) };
+    let (oracle, runs) = Oracle::new(&cfg);
+    let (_, trials, _) = run(&oracle, &cfg);
+    assert_eq!(oracle.misses.get(), 0);
+    for (t, (success, _)) in trials.iter().zip(&runs) {
+        assert_eq!(t.success, *success);
     }
 }
 

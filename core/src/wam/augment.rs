@@ -3,8 +3,10 @@
 //!
 //! The tokenizer is frozen and its latents are precomputed ([`super::SampleSet`]), so augmentation
 //! happens in image space *before* encoding: each frame gets `copies` augmented variants, encoded
-//! once; a mini-batch then picks, per sample, the clean frame or one of its variants as the model's
-//! *input*. Prediction targets (the future frame) always stay clean.
+//! once; a mini-batch then picks, per sample, the clean frame or one of its variants. The variant's
+//! draw ([`AugmentParams`]) is made once per episode and copy, so the current and the future frame of
+//! a sample get the same shift and colour change: the input and the future-frame target are
+//! augmented alike, and "nothing moved" stays the right answer for a still scene.
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -40,10 +42,40 @@ impl AugmentConfig {
 
     /// One augmented copy of `img`, drawn from `rng`.
     pub fn apply(&self, img: &Image, rng: &mut impl Rng) -> Image {
+        self.draw(rng).apply(img)
+    }
+
+    /// One random draw of the augmentation (shift and colour factors), to apply to several images.
+    pub fn draw(&self, rng: &mut impl Rng) -> AugmentParams {
         let s = self.max_shift as i64;
         let (dx, dy) = if s > 0 { (rng.random_range(-s..=s), rng.random_range(-s..=s)) } else { (0, 0) };
         let mut jitter = |r: f32| if r > 0.0 { 1.0 + rng.random_range(-r..=r) } else { 1.0 };
-        let (b, c, sat) = (jitter(self.brightness), jitter(self.contrast), jitter(self.saturation));
+        let (brightness, contrast, saturation) =
+            (jitter(self.brightness), jitter(self.contrast), jitter(self.saturation));
+        AugmentParams { dx, dy, brightness, contrast, saturation }
+    }
+}
+
+/// One draw of [`AugmentConfig`]: a shift and three colour factors.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AugmentParams {
+    /// Horizontal shift, pixels.
+    pub dx: i64,
+    /// Vertical shift, pixels.
+    pub dy: i64,
+    /// Brightness factor.
+    pub brightness: f32,
+    /// Contrast factor.
+    pub contrast: f32,
+    /// Saturation factor.
+    pub saturation: f32,
+}
+
+impl AugmentParams {
+    /// `img` shifted (edge-padded) and colour-jittered by this draw.
+    pub fn apply(&self, img: &Image) -> Image {
+        let (dx, dy) = (self.dx, self.dy);
+        let (b, c, sat) = (self.brightness, self.contrast, self.saturation);
         let (w, h) = (img.width as i64, img.height as i64);
         let n = (w * h) as f32;
         let mean =

@@ -38,6 +38,50 @@ impl Default for LossWeights {
     }
 }
 
+/// What the future-latent part of the flow target is.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FutureTarget {
+    /// The future latents themselves (checkpoints written before residual targets read back so).
+    #[default]
+    Absolute,
+    /// `(future - current) / scale`: zero is the copy-the-present answer, and `scale` brings the
+    /// change of a chunk to about unit size.
+    Residual {
+        /// Divisor of the latent change.
+        scale: f32,
+    },
+}
+
+/// How the trainer draws flow times `t` (0 = noise, 1 = data).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TimeSampling {
+    /// `t ~ U(0, 1)` (checkpoints written before this setting read back so).
+    #[default]
+    Uniform,
+    /// `1 - t ~ Beta(alpha, 1)`: density `alpha (1 - t)^(alpha - 1)`, more weight on the noisy end
+    /// for `alpha > 1` (pi0 draws its time from Beta(1.5, 1) the same way).
+    NoisyBeta {
+        /// Shape parameter (> 0; 1 is uniform).
+        alpha: f32,
+    },
+}
+
+impl TimeSampling {
+    /// Maps a uniform draw `u` in [0, 1) to a flow time in [0, 1).
+    pub fn time(&self, u: f32) -> f32 {
+        match *self {
+            TimeSampling::Uniform => u,
+            TimeSampling::NoisyBeta { alpha } => {
+                // Inverse CDF of Beta(alpha, 1) is u^(1/alpha); 1 - u is uniform on (0, 1].
+                let t = 1.0 - (1.0 - u).powf(1.0 / alpha);
+                t.clamp(0.0, 1.0 - f32::EPSILON)
+            }
+        }
+    }
+}
+
 /// Hyper-parameters of [`super::CandleWam`] (stored in checkpoints).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct WamConfig {
@@ -61,6 +105,16 @@ pub struct WamConfig {
     pub flow_steps: usize,
     /// Loss weights.
     pub loss_weights: LossWeights,
+    /// What the future-latent target is.
+    #[serde(default)]
+    pub future_target: FutureTarget,
+    /// How training draws flow times.
+    #[serde(default)]
+    pub time_sampling: TimeSampling,
+    /// Adds a fixed 2-D sin-cos embedding of each latent cell, the same for a cell's current
+    /// (condition) and future (target) tokens, to the learned position embedding.
+    #[serde(default)]
+    pub shared_pos_2d: bool,
     /// The frozen image tokenizer.
     pub tokenizer: TokenizerConfig,
     /// The frozen instruction encoder.
@@ -68,6 +122,9 @@ pub struct WamConfig {
     /// Seed of the transformer's initial weights.
     pub seed: u64,
 }
+
+/// The presets' residual scale (see [`FutureTarget::Residual`]).
+pub const RESIDUAL_SCALE: f32 = 0.5;
 
 impl Default for WamConfig {
     fn default() -> Self {
@@ -89,6 +146,9 @@ impl WamConfig {
             time_freq_dim: 32,
             flow_steps: 5,
             loss_weights: LossWeights::default(),
+            future_target: FutureTarget::Residual { scale: RESIDUAL_SCALE },
+            time_sampling: TimeSampling::NoisyBeta { alpha: 1.5 },
+            shared_pos_2d: true,
             tokenizer: TokenizerConfig::tiny(),
             text: TextEncoderConfig { dim: 64, ..TextEncoderConfig::default() },
             seed: 0,
@@ -108,6 +168,9 @@ impl WamConfig {
             time_freq_dim: 64,
             flow_steps: 5,
             loss_weights: LossWeights::default(),
+            future_target: FutureTarget::Residual { scale: RESIDUAL_SCALE },
+            time_sampling: TimeSampling::NoisyBeta { alpha: 1.5 },
+            shared_pos_2d: true,
             tokenizer: TokenizerConfig::small(),
             text: TextEncoderConfig::default(),
             seed: 0,
@@ -234,6 +297,16 @@ impl WamConfig {
         if ws.iter().any(|x| !x.is_finite() || *x < 0.0) || ws.iter().sum::<f32>() <= 0.0 {
             return bad("loss weights must be finite, non-negative and not all zero".into());
         }
+        if let FutureTarget::Residual { scale } = self.future_target
+            && !(scale.is_finite() && scale > 0.0)
+        {
+            return bad(format!("the residual scale {scale} must be positive"));
+        }
+        if let TimeSampling::NoisyBeta { alpha } = self.time_sampling
+            && !(alpha.is_finite() && alpha > 0.0)
+        {
+            return bad(format!("the flow-time alpha {alpha} must be positive"));
+        }
         Ok(())
     }
 
@@ -265,6 +338,10 @@ pub struct TrainConfig {
     pub min_lr_ratio: f64,
     /// Maximum global gradient L2 norm (0 disables clipping).
     pub grad_clip: f64,
+    /// EMA of the weights, kept by the trainer when set (run configs written before it read back
+    /// without one).
+    #[serde(default)]
+    pub ema: Option<super::ema::EmaConfig>,
 }
 
 impl Default for TrainConfig {
@@ -276,6 +353,7 @@ impl Default for TrainConfig {
             total_steps: 10_000,
             min_lr_ratio: 0.1,
             grad_clip: 1.0,
+            ema: Some(super::ema::EmaConfig::default()),
         }
     }
 }

@@ -234,6 +234,9 @@ pub struct Dit {
     in_proprio: Lin,
     in_value: Lin,
     pos: Tensor,
+    /// Fixed 2-D sin-cos embedding of the latent cells `[1, S, d]` ([`shared_cell_embedding`]), when
+    /// the config asks for one.
+    pos_fixed: Option<Tensor>,
     modulation: Lin,
     blocks: Vec<Block>,
     out_action: Lin,
@@ -271,6 +274,13 @@ impl Dit {
             in_proprio: linear(&vb, PROPRIO_DIM, d, xavier(PROPRIO_DIM), "in_proprio")?,
             in_value: linear(&vb, 1, d, 1.0, "in_value")?,
             pos: vb.get_with_hints((1, seq, d), "pos", Init::Randn { mean: 0.0, stdev: 0.02 })?,
+            pos_fixed: if cfg.shared_pos_2d {
+                let grid = cfg.latent_side() / cfg.patch;
+                let e = shared_cell_embedding(grid, d, cfg.chunk);
+                Some(Tensor::from_vec(e, (1, seq, d), vb.device())?)
+            } else {
+                None
+            },
             modulation: linear(&vb, d, (6 * cfg.layers + 2) * d, 0.02, "modulation")?,
             blocks,
             out_action: linear(&vb, d, ACTION_DIM, out_std, "out_action")?,
@@ -373,6 +383,9 @@ impl Dit {
             self.in_value.forward(&value)?,
         ];
         let mut h = Tensor::cat(&tokens, 1)?.broadcast_add(&self.pos)?;
+        if let Some(fixed) = &self.pos_fixed {
+            h = h.broadcast_add(fixed)?;
+        }
         for (i, block) in self.blocks.iter().enumerate() {
             h = block.forward(&h, &m.narrow(1, 6 * i, 6)?, self.fused, train)?;
         }
@@ -384,6 +397,44 @@ impl Dit {
             composed::ln_modulate(&h, &shift, &scale, LN_EPS)
         }
     }
+}
+
+/// The fixed position embedding `[S * d]` (row-major `[S, d]`) of a sequence laid out as
+/// [`Dit`]'s: every latent token of a `grid x grid` camera gets the 2-D sin-cos embedding of its cell
+/// (first half of the features from the row, second half from the column, each half alternating
+/// `sin` and `cos` of the position times geometric frequencies), the same for the current
+/// (condition) and the future (target) token of that cell and for both cameras; the proprio, text,
+/// action and value tokens get zeros.
+pub fn shared_cell_embedding(grid: usize, d: usize, chunk: usize) -> Vec<f32> {
+    let n = grid * grid;
+    let seq = 2 * n + 2 + chunk + 2 * n + 2;
+    let quarter = (d / 4).max(1);
+    let cell = |r: usize, c: usize| -> Vec<f32> {
+        let mut e = vec![0f32; d];
+        for (half, pos) in [(0, r), (1, c)] {
+            for k in 0..quarter {
+                let freq = 1.0 / 100f32.powf(k as f32 / quarter as f32);
+                let a = pos as f32 * freq;
+                let base = half * (d / 2) + 2 * k;
+                if base + 1 < d {
+                    e[base] = a.sin();
+                    e[base + 1] = a.cos();
+                }
+            }
+        }
+        e
+    };
+    let mut out = vec![0f32; seq * d];
+    let target = 2 * n + 2 + chunk;
+    for cam in 0..2 {
+        for i in 0..n {
+            let e = cell(i / grid, i % grid);
+            for start in [cam * n + i, target + cam * n + i] {
+                out[start * d..(start + 1) * d].copy_from_slice(&e);
+            }
+        }
+    }
+    out
 }
 
 /// `n` standard-normal samples scaled by `std` (Box-Muller on `rng`; reproducible across platforms).

@@ -8,6 +8,7 @@ pub mod augment;
 pub mod checkpoint;
 pub mod config;
 pub mod dit;
+pub mod ema;
 pub mod fused;
 pub mod lora;
 pub mod model;
@@ -26,9 +27,10 @@ pub mod tokenizer;
 pub mod value;
 
 pub use checkpoint::CheckpointConfig;
-pub use config::{LossWeights, TrainConfig, WamConfig};
+pub use config::{FutureTarget, LossWeights, TimeSampling, TrainConfig, WamConfig};
+pub use ema::{Ema, EmaConfig};
 pub use lora::LoraConfig;
-pub use model::{CandleWam, FlowBatch, TrainHook, Trainer};
+pub use model::{CandleWam, FlowBatch, LossParts, TrainHook, Trainer};
 pub use samples::{Batch, BatchSampler, SampleSet};
 
 use serde::{Deserialize, Serialize};

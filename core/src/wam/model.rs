@@ -15,8 +15,9 @@ use candle_nn::{VarBuilder, VarMap};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::config::{TrainConfig, WamConfig};
+use super::config::{FutureTarget, TrainConfig, WamConfig};
 use super::dit::{Condition, Dit, gaussian, patchify, unpatchify};
+use super::ema::Ema;
 use super::fused::sum_squares;
 use super::lora::{LoraAdapter, LoraConfig};
 use super::ops::seeded_var_builder;
@@ -282,11 +283,18 @@ impl CandleWam {
         Ok(tok.reshape((b, two * self.config.tokens_per_camera(), self.config.token_dim()))?)
     }
 
-    /// The flat target vectors `[B, F]` of a batch.
+    /// The flat target vectors `[B, F]` of a batch (future latents as [`FutureTarget`] says).
     fn targets(&self, batch: &Batch) -> Result<Tensor> {
+        let future = self.tokens(&batch.future_latents)?;
+        let future = match self.config.future_target {
+            FutureTarget::Absolute => future,
+            FutureTarget::Residual { scale } => {
+                ((future - self.tokens(&batch.latents)?)? * (1.0 / f64::from(scale)))?
+            }
+        };
         let parts = [
             batch.actions.flatten_from(1)?,
-            self.tokens(&batch.future_latents)?.flatten_from(1)?,
+            future.flatten_from(1)?,
             batch.future_proprio.clone(),
             batch.value.affine(2.0, -1.0)?,
         ];
@@ -294,13 +302,14 @@ impl CandleWam {
     }
 
     /// The inputs of the rectified-flow loss of a batch: condition, targets, noise and times (noise
-    /// and times seeded by `batch.seed`).
+    /// and times seeded by `batch.seed`, times drawn as [`WamConfig::time_sampling`] says).
     pub fn flow_batch(&self, batch: &Batch) -> Result<FlowBatch> {
         let x1 = self.targets(batch)?;
         let (b, f) = x1.dims2()?;
         let mut rng = ChaCha8Rng::seed_from_u64(batch.seed);
         let x0 = Tensor::from_vec(gaussian(&mut rng, b * f, 1.0), (b, f), &self.device)?;
-        let t: Vec<f32> = (0..b).map(|_| rng.random::<f32>()).collect();
+        let sampling = self.config.time_sampling;
+        let t: Vec<f32> = (0..b).map(|_| sampling.time(rng.random::<f32>())).collect();
         let t = Tensor::from_vec(t, b, &self.device)?;
         let cond = Condition {
             latents: self.tokens(&batch.latents)?,
@@ -312,17 +321,41 @@ impl CandleWam {
 
     /// The weighted rectified-flow loss (a scalar) of explicit inputs.
     pub fn flow_loss(&self, fb: &FlowBatch) -> Result<Tensor> {
+        Ok(self.flow_loss_parts(fb)?.0)
+    }
+
+    /// [`Self::flow_loss`] and its parts: the unweighted velocity MSE of each part of the target,
+    /// whose weighted mean ([`LossParts::total`]) is the loss.
+    pub fn flow_loss_parts(&self, fb: &FlowBatch) -> Result<(Tensor, LossParts)> {
         let (b, f) = fb.x1.dims2()?;
         let tc = fb.t.reshape((b, 1))?;
         let xt = (fb.x1.broadcast_mul(&tc)? + fb.x0.broadcast_mul(&(1.0 - &tc)?)?)?;
         let v = self.dit.forward(&fb.cond, &xt, &fb.t)?;
         let w = Tensor::from_vec(self.config.loss_entry_weights(b), (1, f), &self.device)?;
-        Ok((v - (&fb.x1 - &fb.x0)?)?.sqr()?.broadcast_mul(&w)?.sum_all()?)
+        let err = (v - (&fb.x1 - &fb.x0)?)?.sqr()?;
+        let loss = err.broadcast_mul(&w)?.sum_all()?;
+        let sums = err.detach().sum(0)?.to_vec1::<f32>()?;
+        let l = self.dit.layout();
+        let mean = |from: usize, len: usize| {
+            sums[from..from + len].iter().map(|&x| f64::from(x)).sum::<f64>() / (len * b) as f64
+        };
+        let parts = LossParts {
+            action: mean(0, l.action_len()) as f32,
+            latent: mean(l.action_len(), l.latent_len()) as f32,
+            proprio: mean(l.proprio_offset(), PROPRIO_DIM) as f32,
+            value: mean(l.value_offset(), 1) as f32,
+        };
+        Ok((loss, parts))
     }
 
     /// Rectified-flow loss of a batch (a scalar; noise and times seeded by `batch.seed`).
     pub fn loss(&self, batch: &Batch) -> Result<Tensor> {
         self.flow_loss(&self.flow_batch(batch)?)
+    }
+
+    /// [`Self::loss`] and its parts ([`Self::flow_loss_parts`]).
+    pub fn loss_parts(&self, batch: &Batch) -> Result<(Tensor, LossParts)> {
+        self.flow_loss_parts(&self.flow_batch(batch)?)
     }
 
     /// The transformer's condition for a batch of observations and instructions (tokenizer encode of
@@ -346,14 +379,27 @@ impl CandleWam {
         Ok(x)
     }
 
-    /// The future frames of flat predictions `[B, F]`: latents clamped to [-1, 1] and decoded,
-    /// `[2B, 3, R, R]` in (0, 1) (agentview, wrist per row).
-    pub fn decode_sample(&self, x: &Tensor) -> Result<Tensor> {
-        let (c, l) = (self.config.tokenizer.latent_channels, self.config.latent_side());
+    /// The predicted future latent tokens `[B, 2n, token_dim]` of flat predictions `[B, F]` made
+    /// under `cond` (a residual prediction is added to the current tokens), clamped to [-1, 1].
+    pub fn future_tokens(&self, cond: &Condition, x: &Tensor) -> Result<Tensor> {
         let layout = self.dit.layout();
         let b = x.dims2()?.0;
         let lat = x.narrow(1, layout.action_len(), layout.latent_len())?;
-        let lat = lat.reshape((2 * b, layout.tokens, layout.token_dim))?.clamp(-1f32, 1f32)?;
+        let lat = lat.reshape((b, 2 * layout.tokens, layout.token_dim))?;
+        let lat = match self.config.future_target {
+            FutureTarget::Absolute => lat,
+            FutureTarget::Residual { scale } => (&cond.latents + (lat * f64::from(scale))?)?,
+        };
+        Ok(lat.clamp(-1f32, 1f32)?)
+    }
+
+    /// The future frames of flat predictions `[B, F]` made under `cond`: latents
+    /// ([`Self::future_tokens`]) decoded, `[2B, 3, R, R]` in (0, 1) (agentview, wrist per row).
+    pub fn decode_sample(&self, cond: &Condition, x: &Tensor) -> Result<Tensor> {
+        let (c, l) = (self.config.tokenizer.latent_channels, self.config.latent_side());
+        let layout = self.dit.layout();
+        let b = x.dims2()?.0;
+        let lat = self.future_tokens(cond, x)?.reshape((2 * b, layout.tokens, layout.token_dim))?;
         self.tokenizer.decode(&unpatchify(&lat, self.config.patch, c, l)?)
     }
 
@@ -382,6 +428,40 @@ impl CandleWam {
                 .collect(),
         };
         self.integrate(cond, Tensor::from_vec(noise, (b, f), &self.device)?, steps)
+    }
+}
+
+/// The parts of a rectified-flow loss: the unweighted mean squared velocity error of each part of
+/// the target ([`CandleWam::flow_loss_parts`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LossParts {
+    /// Action chunk.
+    pub action: f32,
+    /// Future latents of both cameras.
+    pub latent: f32,
+    /// Future proprio.
+    pub proprio: f32,
+    /// Value.
+    pub value: f32,
+}
+
+impl LossParts {
+    /// The loss these parts make under `weights`: their weighted mean.
+    pub fn total(&self, weights: &super::LossWeights) -> f32 {
+        let w = weights;
+        let sum = w.action + w.latent + w.proprio + w.value;
+        (w.action * self.action + w.latent * self.latent + w.proprio * self.proprio + w.value * self.value)
+            / sum.max(f32::MIN_POSITIVE)
+    }
+
+    /// `self * a + other * b`, part by part (running means).
+    pub fn mix(&self, a: f32, other: &LossParts, b: f32) -> LossParts {
+        LossParts {
+            action: self.action * a + other.action * b,
+            latent: self.latent * a + other.latent * b,
+            proprio: self.proprio * a + other.proprio * b,
+            value: self.value * a + other.value * b,
+        }
     }
 }
 
@@ -448,7 +528,7 @@ impl CandleWam {
         let cond = self.condition(obs, instructions)?;
         let x = self.sample(&cond, opts, seeds)?;
         let layout = self.dit.layout();
-        let frames = tensor_to_images(&self.decode_sample(&x)?)?;
+        let frames = tensor_to_images(&self.decode_sample(&cond, &x)?)?;
         let rows = x.to_vec2::<f32>()?;
         let mut out = Vec::with_capacity(b);
         for (row, pair) in rows.iter().zip(frames.chunks_exact(2)) {
@@ -496,6 +576,8 @@ pub struct Trainer {
     step: usize,
     last_grad_norm: f32,
     last_penalty: f32,
+    last_parts: LossParts,
+    ema: Option<Ema>,
     hook: Option<Box<dyn TrainHook>>,
 }
 
@@ -514,6 +596,7 @@ impl Trainer {
         let vars = named.iter().map(|(_, v)| v.clone()).collect();
         let params = AdamWParams { lr: cfg.lr_at(0), weight_decay: cfg.weight_decay, ..Default::default() };
         let opt = AdamW::new(named.clone(), params)?;
+        let ema = cfg.ema.map(|c| Ema::new(c, &named)).transpose()?;
         Ok(Trainer {
             model,
             named,
@@ -523,6 +606,8 @@ impl Trainer {
             step: 0,
             last_grad_norm: 0.0,
             last_penalty: 0.0,
+            last_parts: LossParts::default(),
+            ema,
             hook: None,
         })
     }
@@ -537,24 +622,56 @@ impl Trainer {
         self.last_penalty
     }
 
-    /// The optimiser state (see [`AdamW::state`]); with the model's weights it is all a resumed run
-    /// needs besides the data order.
+    /// The optimiser state (see [`AdamW::state`]) and, with an EMA, its state ([`Ema::state`]); with
+    /// the model's weights it is all a resumed run needs besides the data order.
     pub fn optimizer_state(&self) -> Result<Vec<(String, Tensor)>> {
-        self.opt.state()
+        let mut state = self.opt.state()?;
+        if let Some(ema) = &self.ema {
+            state.extend(ema.state()?);
+        }
+        Ok(state)
     }
 
-    /// Restores an optimiser state saved by [`Self::optimizer_state`]; the step count follows it.
+    /// Restores a state saved by [`Self::optimizer_state`]; the step count follows it.
     pub fn load_optimizer_state(&mut self, state: &HashMap<String, Tensor>) -> Result<()> {
         self.opt.load_state(state)?;
+        if let Some(ema) = &mut self.ema {
+            ema.load_state(state)?;
+        }
         self.step = self.opt.steps();
         Ok(())
+    }
+
+    /// The EMA of the trained weights, if the config keeps one.
+    pub fn ema(&self) -> Option<&Ema> {
+        self.ema.as_ref()
+    }
+
+    /// The model to evaluate: a copy with the EMA weights when the config keeps an EMA (variables it
+    /// does not track keep their current values), else a copy of the trained model.
+    pub fn eval_model(&self) -> Result<CandleWam> {
+        let model = self.model.deep_clone()?;
+        if let Some(ema) = &self.ema {
+            let data = model.varmap.data().lock().map_err(|_| lock_err())?;
+            for (name, w) in ema.weights() {
+                if let Some(var) = data.get(&name) {
+                    var.set(&w)?;
+                }
+            }
+        }
+        Ok(model)
+    }
+
+    /// The per-part losses of the last step.
+    pub fn last_parts(&self) -> LossParts {
+        self.last_parts
     }
 
     /// One optimisation step on `batch`; returns the loss before the update. A non-finite loss is an
     /// error and leaves the weights untouched.
     pub fn step(&mut self, batch: &Batch) -> Result<f32> {
         self.opt.params.lr = self.cfg.lr_at(self.step);
-        let loss = self.model.loss(batch)?;
+        let (loss, parts) = self.model.loss_parts(batch)?;
         let value = loss.to_scalar::<f32>()?;
         if !value.is_finite() {
             return Err(Error::Model(format!("non-finite loss {value} at step {}", self.step)));
@@ -591,6 +708,10 @@ impl Trainer {
         if let Some(h) = &self.hook {
             h.after_update()?;
         }
+        if let Some(ema) = &mut self.ema {
+            ema.update(&self.named)?;
+        }
+        self.last_parts = parts;
         self.step += 1;
         Ok(value)
     }

@@ -37,7 +37,7 @@ pub struct Batch {
     pub text: Tensor,
     /// Normalised action chunks `[B, H, 7]`.
     pub actions: Tensor,
-    /// Future tokenizer latents `[B, 2, C, L, L]`.
+    /// Future tokenizer latents `[B, 2, C, L, L]` (the same augmented variant as `latents`).
     pub future_latents: Tensor,
     /// Future normalised proprio `[B, 9]`.
     pub future_proprio: Tensor,
@@ -169,9 +169,12 @@ impl SampleSet {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x4155_474D_454E_5400);
         for _ in 0..aug.copies {
             for ep in episodes.iter().filter(|e| !e.steps.is_empty()) {
+                // One draw per episode, copy and camera: a sample's current and future frames of a
+                // copy are augmented alike.
+                let (front, wrist) = (aug.draw(&mut rng), aug.draw(&mut rng));
                 for step in &ep.steps {
-                    pending.push(aug.apply(&step.obs.agentview, &mut rng));
-                    pending.push(aug.apply(&step.obs.wrist, &mut rng));
+                    pending.push(front.apply(&step.obs.agentview));
+                    pending.push(wrist.apply(&step.obs.wrist));
                     if pending.len() >= 2 * ENCODE_CHUNK {
                         flush(&mut pending, &mut augmented)?;
                     }
@@ -234,15 +237,18 @@ impl SampleSet {
         let b = picked.len();
         let device = self.frames.device();
         let n_frames = self.proprio.len() as u32;
-        // Per sample, the input is the clean frame (variant 0) or one of its augmented copies.
+        // Per sample, the clean frames (variant 0) or one augmented copy, the same for the input and
+        // the future frame.
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5649_4557_0000_0000);
-        let inputs: Vec<u32> = picked
+        let variants: Vec<u32> = picked
             .iter()
-            .map(|s| match self.copies {
-                0 => s.frame,
-                c => s.frame + n_frames * rng.random_range(0..=c as u32),
+            .map(|_| match self.copies {
+                0 => 0,
+                c => n_frames * rng.random_range(0..=c as u32),
             })
             .collect();
+        let inputs: Vec<u32> = picked.iter().zip(&variants).map(|(s, v)| s.frame + v).collect();
+        let futures: Vec<u32> = picked.iter().zip(&variants).map(|(s, v)| s.future + v).collect();
         let index =
             |f: &dyn Fn(&Sample) -> u32| Tensor::from_vec(picked.iter().map(|s| f(s)).collect(), b, device);
         let proprio_of = |frame: u32| self.proprio[frame as usize];
@@ -253,7 +259,7 @@ impl SampleSet {
             proprio: host(picked.iter().flat_map(|s| proprio_of(s.frame)).collect(), &[b, PROPRIO_DIM])?,
             text: self.text.index_select(&index(&|s| s.instruction)?, 0)?,
             actions: host(actions, &[b, CHUNK, ACTION_DIM])?,
-            future_latents: self.frames.index_select(&index(&|s| s.future)?, 0)?,
+            future_latents: self.frames.index_select(&Tensor::from_vec(futures, b, device)?, 0)?,
             future_proprio: host(
                 picked.iter().flat_map(|s| proprio_of(s.future)).collect(),
                 &[b, PROPRIO_DIM],

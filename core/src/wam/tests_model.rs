@@ -90,7 +90,8 @@ fn predict_shapes_ranges_and_seeding() {
         assert_eq!(pr.actions.len(), CHUNK);
         for a in &pr.actions {
             for (d, x) in a.iter().enumerate() {
-                assert!(*x >= stats.action.q01[d] - 1e-5 && *x <= stats.action.q99[d] + 1e-5);
+                let (lo, hi) = stats.action.bounds(d);
+                assert!(*x >= lo - 1e-5 && *x <= hi + 1e-5);
             }
         }
         assert_eq!((pr.future.agentview.width, pr.future.agentview.height), (32, 32));
@@ -343,7 +344,7 @@ fn trains_and_predicts_on_a_rendered_expert_episode() {
 }
 
 #[test]
-fn augmented_inputs_vary_but_targets_stay_clean() {
+fn augmented_inputs_and_future_targets_share_their_variant() {
     use super::augment::AugmentConfig;
     let ep = episode(12, 0, true, 32);
     let model = tiny_model(&[&ep]);
@@ -363,19 +364,155 @@ fn augmented_inputs_vary_but_targets_stay_clean() {
     let flat = |t: &candle_core::Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
     let idx: Vec<usize> = (0..12).collect();
     let (mut differs, mut same) = (0, 0);
-    for seed in 0..4 {
+    for seed in 0..6 {
         let a = set.batch(&idx, seed).unwrap();
         let c = clean.batch(&idx, seed).unwrap();
-        assert_eq!(flat(&a.future_latents), flat(&c.future_latents), "targets must stay clean");
         assert_eq!(a.actions.to_vec3::<f32>().unwrap(), c.actions.to_vec3::<f32>().unwrap());
         for i in 0..12 {
             let (ai, ci) = (a.latents.get(i).unwrap(), c.latents.get(i).unwrap());
+            let (af, cf) = (a.future_latents.get(i).unwrap(), c.future_latents.get(i).unwrap());
+            // The input and the future frame are both clean or both of the same augmented copy.
+            assert_eq!(flat(&ai) == flat(&ci), flat(&af) == flat(&cf), "sample {i}, seed {seed}");
             if flat(&ai) == flat(&ci) { same += 1 } else { differs += 1 }
         }
+        // The last step is its own future frame: input and target must then be identical.
+        assert_eq!(flat(&a.latents.get(11).unwrap()), flat(&a.future_latents.get(11).unwrap()));
         // Seeded: the same batch seed picks the same variants.
         assert_eq!(flat(&a.latents), flat(&set.batch(&idx, seed).unwrap().latents));
     }
     assert!(differs > 0 && same > 0, "variants picked: {differs} augmented, {same} clean");
+}
+
+#[test]
+fn residual_future_target_round_trips_and_zero_is_the_copy() {
+    let ep = episode(20, 1, true, 32);
+    let model = tiny_model(&[&ep]);
+    let FutureTarget::Residual { scale } = model.config().future_target else {
+        panic!("the tiny preset uses residual targets")
+    };
+    let set = model.sample_set(&[&ep]).unwrap();
+    let batch = set.batch(&[0, 3, 9, 19], 2).unwrap();
+    let fb = model.flow_batch(&batch).unwrap();
+    let flat = |t: &Tensor| t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let tokens = |z: &Tensor| {
+        let (b, two, c, l, _) = z.dims5().unwrap();
+        let p = model.config().patch;
+        patchify(&z.reshape((b * two, c, l, l)).unwrap(), p)
+            .unwrap()
+            .reshape((b, two * (l / p) * (l / p), c * p * p))
+            .unwrap()
+    };
+    // Target -> future tokens gives back the real future latents.
+    let back = flat(&model.future_tokens(&fb.cond, &fb.x1).unwrap());
+    let real = flat(&tokens(&batch.future_latents).clamp(-1f32, 1f32).unwrap());
+    assert!(back.iter().zip(&real).all(|(a, b)| (a - b).abs() < 1e-5));
+    // The latent part of the target is (future - current) / scale.
+    let l = model.dit().layout();
+    let part = flat(&fb.x1.narrow(1, l.action_len(), l.latent_len()).unwrap());
+    let now = flat(&tokens(&batch.latents));
+    for ((p, f), c) in part.iter().zip(&real).zip(&now) {
+        assert!((p * scale - (f - c)).abs() < 1e-4);
+    }
+    // A zero latent prediction is the copy of the current frame.
+    let zero = fb.x1.zeros_like().unwrap();
+    let copy = flat(&model.future_tokens(&fb.cond, &zero).unwrap());
+    assert!(copy.iter().zip(&now).all(|(a, b)| (a - b.clamp(-1.0, 1.0)).abs() < 1e-6));
+}
+
+#[test]
+fn loss_parts_weighted_mean_is_the_loss() {
+    let eps = [episode(12, 0, true, 32), episode(9, 2, true, 32)];
+    let mut model = tiny_model(&eps.iter().collect::<Vec<_>>());
+    let set = model.sample_set(&eps.iter().collect::<Vec<_>>()).unwrap();
+    for weights in
+        [LossWeights::default(), LossWeights { action: 2.0, latent: 0.1, proprio: 0.0, value: 1.0 }]
+    {
+        let mut cfg = model.config().clone();
+        cfg.loss_weights = weights.clone();
+        model = CandleWam::from_parts(
+            cfg,
+            model.tokenizer_tensors().clone(),
+            model.stats().clone(),
+            None,
+            &Device::Cpu,
+        )
+        .unwrap();
+        let batch = set.batch(&[0, 4, 7, 15, 20], 3).unwrap();
+        let (loss, parts) = model.loss_parts(&batch).unwrap();
+        let loss = loss.to_scalar::<f32>().unwrap();
+        assert!((parts.total(&weights) - loss).abs() < 1e-5 * loss.max(1.0), "{parts:?} vs {loss}");
+        assert!([parts.action, parts.latent, parts.proprio, parts.value].iter().all(|p| *p > 0.0));
+        assert_eq!(model.loss(&batch).unwrap().to_scalar::<f32>().unwrap(), loss);
+    }
+}
+
+#[test]
+fn trainer_keeps_an_ema_that_resumes_and_evaluates() {
+    let ep = episode(10, 2, true, 32);
+    let model = tiny_model(&[&ep]);
+    let set = model.sample_set(&[&ep]).unwrap();
+    let cfg = TrainConfig { lr: 3e-3, warmup_steps: 1, total_steps: 8, ..TrainConfig::default() };
+    let mut trainer = Trainer::new(model.deep_clone().unwrap(), cfg.clone()).unwrap();
+    let mut sampler = set.sampler(4, 1).unwrap();
+    trainer.train(&set, &mut sampler, 4, &mut |_, _| {}).unwrap();
+    assert_eq!(trainer.ema().unwrap().updates(), 4);
+    // The evaluation model holds the EMA weights, which differ from the trained ones.
+    let ema = trainer.ema().unwrap().weights();
+    let eval = trainer.eval_model().unwrap();
+    let eval_vars: std::collections::HashMap<_, _> =
+        eval.named_trainable_vars().unwrap().into_iter().collect();
+    let mut moved = false;
+    for (name, var) in trainer.model().named_trainable_vars().unwrap() {
+        let e = ema[&name].flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        assert_eq!(eval_vars[&name].flatten_all().unwrap().to_vec1::<f32>().unwrap(), e);
+        moved |= var.flatten_all().unwrap().to_vec1::<f32>().unwrap() != e;
+    }
+    assert!(moved, "after 4 steps the EMA lags the weights");
+    // Resuming from the saved state continues the same average.
+    let state: std::collections::HashMap<_, _> = trainer.optimizer_state().unwrap().into_iter().collect();
+    let mut resumed = Trainer::new(trainer.model().deep_clone().unwrap(), cfg.clone()).unwrap();
+    resumed.load_optimizer_state(&state).unwrap();
+    let mut s2 = sampler.clone();
+    trainer.train(&set, &mut sampler, 2, &mut |_, _| {}).unwrap();
+    resumed.train(&set, &mut s2, 2, &mut |_, _| {}).unwrap();
+    let (a, b) = (trainer.ema().unwrap().weights(), resumed.ema().unwrap().weights());
+    for (name, t) in &a {
+        let (x, y) = (
+            t.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+            b[name].flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+        );
+        assert!(x.iter().zip(&y).all(|(p, q)| (p - q).abs() < 1e-6), "{name}");
+    }
+    // A state without the EMA is refused with a clear error.
+    let mut bare = state.clone();
+    bare.retain(|k, _| !k.starts_with("ema"));
+    let mut t3 = Trainer::new(model, cfg).unwrap();
+    let err = t3.load_optimizer_state(&bare).unwrap_err().to_string();
+    assert!(err.contains("EMA"), "{err}");
+}
+
+#[test]
+fn checkpoints_without_the_new_settings_load_as_before() {
+    // A config written before residual targets, flow-time sampling, the 2-D cell embedding and
+    // min/max normalisation existed: it loads, and behaves as it did.
+    let ep = episode(10, 2, true, 32);
+    let model = tiny_model(&[&ep]);
+    let mut v: serde_json::Value = serde_json::from_str(&model.config_json().unwrap()).unwrap();
+    let wam = v["wam"].as_object_mut().unwrap();
+    for key in ["future_target", "time_sampling", "shared_pos_2d"] {
+        assert!(wam.remove(key).is_some(), "{key}");
+    }
+    for part in ["action", "proprio"] {
+        v["stats"][part].as_object_mut().unwrap().remove("mode");
+    }
+    let old = CandleWam::from_bytes(&model.to_bytes().unwrap(), &v.to_string()).unwrap();
+    assert_eq!(old.config().future_target, FutureTarget::Absolute);
+    assert_eq!(old.config().time_sampling, TimeSampling::Uniform);
+    assert!(!old.config().shared_pos_2d);
+    assert_eq!(old.stats().action.mode, crate::data::NormMode::Quantile);
+    let obs = [ep.steps[2].obs.clone()];
+    let p = old.predict(&obs, &[ep.meta.instruction.as_str()], &PredictOptions::default()).unwrap();
+    assert_eq!(p[0].actions.len(), CHUNK);
 }
 
 /// The fused CPU kernels change nothing but float rounding: a fixed-seed `tiny` training run's loss

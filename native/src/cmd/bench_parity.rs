@@ -77,7 +77,7 @@ pub fn run(a: ParityArgs, ui: &Ui) -> anyhow::Result<()> {
     let noise = gaussian(&mut ChaCha8Rng::seed_from_u64(a.seed ^ 0x0077_696E), b * f, 1.0);
     let noise = Tensor::from_vec(noise, (b, f), model.device())?;
     let sample = model.integrate(&cond, noise.clone(), a.steps)?;
-    let frames = model.decode_sample(&sample)?;
+    let frames = model.decode_sample(&cond, &sample)?;
 
     save(
         a.out.join("inputs.safetensors"),

@@ -1,7 +1,7 @@
 //! `regen eval`: evaluate a trained WAM.
 //!
 //! - Closed loop (default): every task from `--trials` init states of `--split` (test by default)
-//!   in the simulator, all H actions of a chunk executed before re-planning, up to `--batch`
+//!   in the simulator, the first `--exec-horizon` actions of each chunk executed before re-planning, up to `--batch`
 //!   environments per model call, the suite's step budget (or `--max-steps`); prints per-task success
 //!   rates (`regen_core::eval::evaluate`). `--save-rollouts DIR` writes every rollout as
 //!   `DIR/<suite>/task<k>/rollout<iii>.mcap` (`iii` = init-state index).
@@ -66,6 +66,9 @@ pub struct EvalArgs {
     /// Environments (closed loop) or samples (--imagine) per model call.
     #[arg(long, default_value_t = 50, value_parser = parse_positive)]
     batch: usize,
+    /// Actions of each predicted chunk executed before re-planning (closed loop; 1 to 16).
+    #[arg(long, default_value_t = regen_core::eval::DEFAULT_EXEC_HORIZON, value_parser = crate::args::parse_horizon)]
+    exec_horizon: usize,
     /// Step budget per trial (default: the suite's: spatial 220, object 280, goal and kitchen 300).
     #[arg(long, value_parser = parse_budget)]
     max_steps: Option<u32>,
@@ -152,6 +155,7 @@ fn run_closed_loop(
         max_batch: a.batch,
         step_budget: a.max_steps,
         record: a.save_rollouts.is_some(),
+        exec_horizon: a.exec_horizon,
         ..EvalConfig::new(a.suite, tasks.iter().map(|t| t.id).collect())
     };
     cfg.validate().map_err(|e| BadInput(e.to_string()))?;

@@ -3,11 +3,15 @@
 //! A run lives in its `--out` folder:
 //! * `run.json` — everything that defines the run (suite, tasks, data, preset config, optimiser,
 //!   augmentation, seeds, the init checkpoint); `--resume` reads it back and refuses different flags;
-//! * `model.safetensors` + `model.json` — the latest model (the trained model at the end);
-//! * `progress.json` — steps done, loss curve, time spent;
-//! * `checkpoints/step-NNNNNN/` — model, optimiser state (moments and step) and progress of one step,
+//! * `model.safetensors` + `model.json` — the model to evaluate at the latest checkpoint: the EMA of
+//!   the weights (the default), or the trained weights themselves with `--no-ema`;
+//! * `progress.json` — steps done, loss curve, per-part losses (action, future latents, proprio,
+//!   value) and gradient norm, time spent;
+//! * `checkpoints/step-NNNNNN/` — trained weights, optimiser and EMA state and progress of one step,
 //!   and `checkpoints/latest`, the name of the newest complete one (written last, atomically; older
-//!   checkpoints are then removed).
+//!   checkpoints are then removed);
+//! * `snapshots/step-NNNNNN/model.*` — with `--snapshot-every N`, the evaluation model every N
+//!   steps, kept (success against training steps).
 //!
 //! Every file is written atomically, and a checkpoint counts only once `latest` names it. The data order is a function of the seed and the step, so a
 //! killed run resumed with `--resume` reaches the same weights as an uninterrupted one.
@@ -19,11 +23,13 @@ use std::time::Instant;
 use anyhow::Context;
 use candle_core::{Device, Tensor};
 use clap::Args;
-use regen_core::data::{Episode, NormStats};
+use regen_core::data::{Episode, NormMode, NormStats};
 use regen_core::suites::Suite;
 use regen_core::wam::augment::AugmentConfig;
 use regen_core::wam::checkpoint::tokenizer_from_bytes;
-use regen_core::wam::{CandleWam, SampleSet, TrainConfig, Trainer, WamConfig};
+use regen_core::wam::{
+    CandleWam, FutureTarget, LossParts, LossWeights, SampleSet, TimeSampling, TrainConfig, Trainer, WamConfig,
+};
 use serde::{Deserialize, Serialize};
 
 use crate::args::{TaskList, parse_positive, parse_suite};
@@ -85,6 +91,81 @@ pub struct TrainArgs {
     /// Continue the run in `--out` from its last checkpoint.
     #[arg(long)]
     resume: bool,
+    /// Keep the evaluation model every this many steps under `snapshots/` (0: none).
+    #[arg(long, default_value_t = 0)]
+    snapshot_every: usize,
+    /// Evaluate and ship the trained weights instead of their EMA.
+    #[arg(long)]
+    no_ema: bool,
+    /// Loss weights `action,latent,proprio,value` (default: the preset's, 1,1,0.5,0.5).
+    #[arg(long, value_parser = parse_weights)]
+    loss_weights: Option<LossWeights>,
+    /// Flow-time distribution: `uniform`, or `beta:A` for `1 - t ~ Beta(A, 1)` (default: the
+    /// preset's, beta:1.5).
+    #[arg(long, value_parser = parse_time_sampling)]
+    time_sampling: Option<TimeSampling>,
+    /// Future-latent target of a fresh model: `absolute`, or `residual:S` for `(future - current) / S`
+    /// (default: the preset's, residual:0.5).
+    #[arg(long, value_parser = parse_future_target)]
+    future_target: Option<FutureTarget>,
+    /// Fixed 2-D cell embedding shared by current and future latent tokens of a fresh model
+    /// (default: the preset's, true).
+    #[arg(long)]
+    pos_2d: Option<bool>,
+    /// Action/proprio normalisation of a fresh model: `minmax` (no clipping; the default) or
+    /// `quantile` (q01/q99, clamped).
+    #[arg(long, value_parser = parse_norm, default_value = "minmax")]
+    norm: NormMode,
+}
+
+/// `--loss-weights a,l,p,v`.
+fn parse_weights(s: &str) -> Result<LossWeights, String> {
+    let v: Vec<f32> =
+        s.split(',').map(|x| x.trim().parse::<f32>()).collect::<Result<_, _>>().map_err(|_| {
+            format!("`{s}` is not four comma-separated loss weights (action,latent,proprio,value)")
+        })?;
+    match v[..] {
+        [action, latent, proprio, value]
+            if v.iter().all(|x| x.is_finite() && *x >= 0.0) && v.iter().sum::<f32>() > 0.0 =>
+        {
+            Ok(LossWeights { action, latent, proprio, value })
+        }
+        _ => Err(format!("`{s}` must be four non-negative loss weights, not all zero")),
+    }
+}
+
+/// The positive number after `prefix:` in `s`.
+fn positive_after(s: &str, prefix: &str) -> Option<f32> {
+    s.strip_prefix(prefix)?.parse::<f32>().ok().filter(|x| x.is_finite() && *x > 0.0)
+}
+
+/// `--time-sampling uniform|beta:A`.
+fn parse_time_sampling(s: &str) -> Result<TimeSampling, String> {
+    if s == "uniform" {
+        return Ok(TimeSampling::Uniform);
+    }
+    positive_after(s, "beta:")
+        .map(|alpha| TimeSampling::NoisyBeta { alpha })
+        .ok_or_else(|| format!("`{s}` is not a flow-time distribution (uniform or beta:A with A > 0)"))
+}
+
+/// `--future-target absolute|residual:S`.
+fn parse_future_target(s: &str) -> Result<FutureTarget, String> {
+    if s == "absolute" {
+        return Ok(FutureTarget::Absolute);
+    }
+    positive_after(s, "residual:")
+        .map(|scale| FutureTarget::Residual { scale })
+        .ok_or_else(|| format!("`{s}` is not a future target (absolute or residual:S with S > 0)"))
+}
+
+/// `--norm minmax|quantile`.
+fn parse_norm(s: &str) -> Result<NormMode, String> {
+    match s {
+        "minmax" => Ok(NormMode::MinMax),
+        "quantile" => Ok(NormMode::Quantile),
+        _ => Err(format!("`{s}` is not a normalisation (minmax or quantile)")),
+    }
 }
 
 /// What defines a run (`run.json`).
@@ -112,6 +193,13 @@ pub struct RunConfig {
     pub tokenizer: Option<PathBuf>,
     /// The model's hyper-parameters.
     pub model: WamConfig,
+    /// Normalisation of a fresh model's actions and proprio (runs written before it read back as
+    /// the quantile normalisation they used).
+    #[serde(default)]
+    pub norm: NormMode,
+    /// Snapshot interval (0: none).
+    #[serde(default)]
+    pub snapshot_every: usize,
 }
 
 /// `progress.json` and the `--json` summary.
@@ -123,6 +211,12 @@ pub struct Progress {
     pub iters: usize,
     /// (step, mean loss over the last logging window).
     pub loss_curve: Vec<(usize, f32)>,
+    /// (step, mean unweighted loss of each part over the last logging window).
+    #[serde(default)]
+    pub parts_curve: Vec<(usize, LossParts)>,
+    /// (step, mean global gradient norm before clipping over the last logging window).
+    #[serde(default)]
+    pub grad_norm_curve: Vec<(usize, f32)>,
     /// Training seconds so far (all sessions of the run, excluding data loading).
     pub train_seconds: f64,
     /// Samples per second of the latest session.
@@ -242,23 +336,39 @@ pub fn run(a: TrainArgs, ui: &Ui) -> anyhow::Result<()> {
     pb.set_position(done as u64);
     let session = Instant::now();
     let (mut window, mut window_n) = (0f64, 0usize);
+    let (mut parts, mut grad_norm) = (LossParts::default(), 0f64);
     let mut last_save = done;
     while trainer.steps_done() < cfg.iters {
         let loss = trainer.step(&sampler.next_batch(&set)?)?;
         window += f64::from(loss);
         window_n += 1;
+        parts = parts.mix(1.0, &trainer.last_parts(), 1.0);
+        grad_norm += f64::from(trainer.last_grad_norm());
         let step = trainer.steps_done();
         let secs = session.elapsed().as_secs_f64();
         let rate = ((step - done) * cfg.batch) as f64 / secs.max(1e-9);
         pb.set_position(step as u64);
         if step % LOG_EVERY == 0 || step == cfg.iters {
             let mean = (window / window_n as f64) as f32;
+            let p = parts.mix(1.0 / window_n as f32, &LossParts::default(), 0.0);
+            let g = (grad_norm / window_n as f64) as f32;
             progress.loss_curve.push((step, mean));
+            progress.parts_curve.push((step, p));
+            progress.grad_norm_curve.push((step, g));
             pb.set_message(format!(
-                "loss {mean:.4} | {rate:.1} samples/s | lr {:.2e}",
+                "loss {mean:.4} (act {:.4} lat {:.4} prop {:.4} val {:.4}) | |g| {g:.2} | {rate:.1} samples/s | lr {:.2e}",
+                p.action,
+                p.latent,
+                p.proprio,
+                p.value,
                 trainer.learning_rate()
             ));
-            (window, window_n) = (0.0, 0);
+            (window, window_n, parts, grad_norm) = (0.0, 0, LossParts::default(), 0.0);
+        }
+        if cfg.snapshot_every > 0 && step % cfg.snapshot_every == 0 {
+            let dir = a.out.join("snapshots").join(format!("step-{step:06}"));
+            std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+            save_model(&trainer.eval_model()?, &dir, "model")?;
         }
         if step - last_save >= a.checkpoint_every || step == cfg.iters {
             progress.steps = step;
@@ -297,8 +407,33 @@ fn requested_config(a: &TrainArgs, tasks: &[usize]) -> anyhow::Result<RunConfig>
         None => WamConfig::preset(&a.preset).map_err(|e| BadInput(e.to_string()))?,
     };
     let warmup = a.warmup.unwrap_or((a.iters / 20).max(1)).min(a.iters);
-    let optim =
+    let mut optim =
         TrainConfig { lr: a.lr, warmup_steps: warmup, total_steps: a.iters, ..TrainConfig::default() };
+    if a.no_ema {
+        optim.ema = None;
+    }
+    let mut model = model;
+    if let Some(w) = &a.loss_weights {
+        model.loss_weights = w.clone();
+    }
+    if let Some(ts) = a.time_sampling {
+        model.time_sampling = ts;
+    }
+    let arch = a.future_target.is_some() || a.pos_2d.is_some();
+    if a.init.is_some() && arch {
+        return Err(BadInput(
+            "--future-target and --pos-2d shape a fresh model; a model given with --init keeps its own"
+                .into(),
+        )
+        .into());
+    }
+    if let Some(ft) = a.future_target {
+        model.future_target = ft;
+    }
+    if let Some(p) = a.pos_2d {
+        model.shared_pos_2d = p;
+    }
+    model.validate().map_err(|e| BadInput(e.to_string()))?;
     Ok(RunConfig {
         suite: a.suite.name().to_string(),
         tasks: tasks.to_vec(),
@@ -311,6 +446,8 @@ fn requested_config(a: &TrainArgs, tasks: &[usize]) -> anyhow::Result<RunConfig>
         init: a.init.clone(),
         tokenizer: a.init.is_none().then(|| a.tokenizer.clone()),
         model,
+        norm: a.norm,
+        snapshot_every: a.snapshot_every,
     })
 }
 
@@ -327,7 +464,9 @@ fn build_model(cfg: &RunConfig, episodes: &[&Episode], device: &Device) -> anyho
         tokenizer_from_bytes(&bytes, &cfg.model).map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
     let mut model_cfg = cfg.model.clone();
     model_cfg.seed = cfg.seed;
-    let stats = NormStats::from_episodes(episodes)?;
+    let mut stats = NormStats::from_episodes(episodes)?;
+    stats.action.mode = cfg.norm;
+    stats.proprio.mode = cfg.norm;
     Ok(CandleWam::with_tokenizer_tensors(model_cfg, tok, stats, device)?)
 }
 
@@ -347,9 +486,9 @@ fn latest_checkpoint(out: &Path) -> anyhow::Result<Option<PathBuf>> {
     Ok(Some(dir))
 }
 
-/// Writes the checkpoint of the current step (model, optimiser state, progress), points
-/// `checkpoints/latest` at it, removes older checkpoints, and refreshes the run's `model.*` and
-/// `progress.json`.
+/// Writes the checkpoint of the current step (trained weights, optimiser and EMA state, progress),
+/// points `checkpoints/latest` at it, removes older checkpoints, and refreshes the run's `model.*`
+/// (the evaluation model: the EMA weights when kept) and `progress.json`.
 fn save_checkpoint(out: &Path, trainer: &Trainer, progress: &Progress) -> anyhow::Result<()> {
     let root = out.join("checkpoints");
     let name = format!("step-{:06}", trainer.steps_done());
@@ -367,6 +506,6 @@ fn save_checkpoint(out: &Path, trainer: &Trainer, progress: &Progress) -> anyhow
             std::fs::remove_dir_all(&path).with_context(|| format!("cannot remove {}", path.display()))?;
         }
     }
-    save_model(trainer.model(), out, "model")?;
+    save_model(&trainer.eval_model()?, out, "model")?;
     write_atomic(&out.join("progress.json"), progress_json.as_bytes())
 }

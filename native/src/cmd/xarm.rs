@@ -351,6 +351,9 @@ pub struct RunArgs {
     /// Seed of the model's noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Actions of each predicted chunk executed before re-planning (1 to 16).
+    #[arg(long, default_value_t = regen_core::eval::DEFAULT_EXEC_HORIZON, value_parser = crate::args::parse_horizon)]
+    exec_horizon: usize,
     /// Test-split init state of the local scene (`--cameras sim`).
     #[arg(long, default_value_t = 0)]
     init: usize,
@@ -447,6 +450,7 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
         max_steps: a.max_steps,
         steps: a.steps,
         seed: a.seed,
+        exec_horizon: a.exec_horizon,
         limits,
         verbose: a.verbose,
         ..BridgeConfig::default()

@@ -8,8 +8,8 @@
 //! 1. the watchdog checks the report stream: a controller error, a stopped state (4) or a
 //!    lost connection stops the run; a report older than `stale_state` holds position;
 //! 2. the [`CameraSource`] gives both camera frames (a frame older than `stale_camera` holds);
-//! 3. when the action chunk is exhausted the model is queried (all `CHUNK` actions run before
-//!    re-planning); a call slower than `policy_deadline` holds for that tick. The call's noise
+//! 3. when the executed part of the action chunk is exhausted the model is queried (the first
+//!    `exec_horizon` actions of each chunk run before re-planning, as `regen eval --exec-horizon`); a call slower than `policy_deadline` holds for that tick. The call's noise
 //!    seed is [`trial_seed`]`(seed, task_id, init, executed ticks)`, exactly as `regen eval`
 //!    seeds trial `init` of task `task_id`, so a run against a simulated scene can be compared
 //!    with the evaluator trial by trial;
@@ -131,6 +131,8 @@ pub struct BridgeConfig {
     pub steps: usize,
     /// Seed of the model's noise.
     pub seed: u64,
+    /// Actions of each predicted chunk executed before re-planning (at least 1).
+    pub exec_horizon: usize,
     /// Task index in the noise seed (see the module docs; any number on a real robot).
     pub task_id: usize,
     /// Init-state index in the noise seed (see the module docs; any number on a real robot).
@@ -157,6 +159,7 @@ impl Default for BridgeConfig {
             policy_deadline_ms: 1000,
             steps: 5,
             seed: 0,
+            exec_horizon: regen_core::eval::DEFAULT_EXEC_HORIZON,
             task_id: 0,
             init: 0,
             gripper: true,
@@ -441,6 +444,7 @@ pub fn run(
             match out {
                 Ok(mut p) if !p.is_empty() && !p[0].actions.is_empty() => {
                     let mut acts = std::mem::take(&mut p[0].actions);
+                    acts.truncate(cfg.exec_horizon.max(1));
                     acts.reverse();
                     chunk = acts;
                 }

@@ -84,6 +84,9 @@ pub struct ContinualArgs {
     /// Step budget of an evaluation trial (default: the suite's, as the paper).
     #[arg(long, value_parser = parse_positive)]
     max_steps: Option<usize>,
+    /// Actions of each predicted chunk executed before re-planning in the evaluations (1 to 16).
+    #[arg(long, default_value_t = regen_core::eval::DEFAULT_EXEC_HORIZON, value_parser = crate::args::parse_horizon)]
+    exec_horizon: usize,
     /// Base seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -124,6 +127,7 @@ fn requested(a: &ContinualArgs) -> anyhow::Result<Protocol> {
         trials: a.trials.unwrap_or(pre.trials),
         eval_batch: 50,
         step_budget: a.max_steps.map(|s| s as u32),
+        exec_horizon: a.exec_horizon,
         iters: a.iters.unwrap_or(pre.iters),
         batch: a.batch.unwrap_or(pre.batch),
         lr: 1e-4,

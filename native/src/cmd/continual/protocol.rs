@@ -31,6 +31,10 @@ pub struct Protocol {
     pub eval_batch: usize,
     /// Step budget per evaluation trial (`None` = the suite's).
     pub step_budget: Option<u32>,
+    /// Actions of each predicted chunk executed before re-planning in the evaluations (a plan
+    /// written before this setting existed ran whole chunks, and reads back so).
+    #[serde(default = "whole_chunk")]
+    pub exec_horizon: usize,
     /// Fine-tuning steps per stage.
     pub iters: usize,
     /// Mini-batch size.
@@ -55,6 +59,10 @@ pub struct Protocol {
     pub packnet_retrain: usize,
     /// Base seed (data order, flow noise, evaluation, generation).
     pub seed: u64,
+}
+
+fn whole_chunk() -> usize {
+    regen_core::wam::CHUNK
 }
 
 /// Settings a preset fixes.

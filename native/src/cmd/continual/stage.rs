@@ -254,6 +254,7 @@ pub fn eval_config(p: &Protocol, tasks: Vec<usize>, stage: usize) -> EvalConfig 
     cfg.trials = p.trials;
     cfg.max_batch = p.eval_batch;
     cfg.step_budget = p.step_budget;
+    cfg.exec_horizon = p.exec_horizon;
     cfg.predict = PredictOptions { seed: p.seed, ..PredictOptions::default() };
     cfg.stage = stage as u32;
     cfg
@@ -312,7 +313,14 @@ fn sample_set(
 }
 
 fn train_config(_p: &Protocol, steps: usize, lr: f64) -> TrainConfig {
-    TrainConfig { lr, warmup_steps: (steps / 10).max(1), total_steps: steps, ..TrainConfig::default() }
+    // Stages train a few hundred steps and evaluate the last weights (no EMA).
+    TrainConfig {
+        lr,
+        warmup_steps: (steps / 10).max(1),
+        total_steps: steps,
+        ema: None,
+        ..TrainConfig::default()
+    }
 }
 
 /// Trains `steps` steps; returns the trained model and the figures.
