@@ -167,6 +167,10 @@ fn bad_input_is_one_line_and_exit_code_2() {
         assert_fails(&["eval", "--model", model, "--suite", "goal", "--split", "train", "--trials", "51"], 2);
     assert!(line.contains("init state"), "{line}");
     assert_fails(&["eval", "--model", model, "--suite", "goal", "--trials", "0"], 2);
+    for k in ["0", "17", "x"] {
+        let line = assert_fails(&["eval", "--model", model, "--suite", "goal", "--exec-horizon", k], 2);
+        assert!(line.contains("execution horizon") || line.contains("exec-horizon"), "{line}");
+    }
     assert_fails(&["eval", "--model", model, "--suite", "goal", "--imagine"], 2);
     assert_fails(&["eval", "--model", model, "--suite", "goal", "--data", "."], 2);
     let file = dir.path().join("model.json");

@@ -93,6 +93,24 @@ fn train_resume_after_kill_is_exact_and_init_fine_tunes() {
     for f in ["model.safetensors", "model.json", "run.json", "progress.json", "checkpoints/latest"] {
         assert!(a.join(f).exists(), "{f} missing");
     }
+    // Per-part losses and the gradient norm are logged with the loss; their weighted mean (tiny's
+    // default weights 1, 1, 0.5, 0.5) is the logged loss.
+    let parts = done["parts_curve"].as_array().unwrap();
+    let norms = done["grad_norm_curve"].as_array().unwrap();
+    assert_eq!((parts.len(), norms.len()), (curve.len(), curve.len()));
+    for (p, l) in parts.iter().zip(curve) {
+        let q = &p[1];
+        let part = |k: &str| q[k].as_f64().unwrap();
+        let total = (part("action") + part("latent") + 0.5 * part("proprio") + 0.5 * part("value")) / 3.0;
+        let loss = l[1].as_f64().unwrap();
+        assert!((total - loss).abs() < 1e-4 * loss.max(1.0), "parts {q} vs loss {loss}");
+    }
+    assert!(norms.iter().all(|g| g[1].as_f64().unwrap() > 0.0));
+    // The shipped model is the EMA of the weights, not the last iterate.
+    assert_ne!(
+        fs::read(a.join("model.safetensors")).unwrap(),
+        fs::read(a.join("checkpoints/step-000080/model.safetensors")).unwrap()
+    );
 
     // Kill -9 as soon as the first checkpoint is complete, then resume.
     let mut child = command(&train_args(&tok, &data, b_s, iters)).spawn().unwrap();
@@ -148,6 +166,58 @@ fn train_resume_after_kill_is_exact_and_init_fine_tunes() {
     assert_eq!(ja["stats"], jc["stats"]);
     assert_eq!(ja["wam"]["preset"], "tiny");
     assert_eq!(jc["wam"]["preset"], "tiny");
+    assert_eq!(ja["stats"]["action"]["mode"], "min_max");
+    // Architecture flags only shape fresh models.
+    let d = dir.path().join("d");
+    let mut arch = train_args(&tok, &data, d.to_str().unwrap(), "5");
+    arch.extend(["--init", a_s, "--patch", "1"]);
+    assert_fails(&arch, 2);
+}
+
+#[test]
+fn train_snapshots_and_recipe_flags() {
+    let dir = tempfile::tempdir().unwrap();
+    let (tok, data) = fixtures(dir.path());
+    let out = dir.path().join("s");
+    let mut args = train_args(&tok, &data, out.to_str().unwrap(), "6");
+    args.extend([
+        "--snapshot-every",
+        "3",
+        "--loss-weights",
+        "1,0.5,0.5,0.5",
+        "--time-sampling",
+        "uniform",
+        "--future-target",
+        "absolute",
+        "--pos-2d",
+        "false",
+        "--norm",
+        "quantile",
+    ]);
+    json_ok(&args);
+    for step in ["step-000003", "step-000006"] {
+        for f in ["model.safetensors", "model.json", "trained.safetensors", "trained.json"] {
+            assert!(out.join("snapshots").join(step).join(f).exists(), "{step}/{f} missing");
+        }
+    }
+    let cfg: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(out.join("model.json")).unwrap()).unwrap();
+    assert_eq!(cfg["wam"]["loss_weights"]["latent"], 0.5);
+    assert_eq!(cfg["wam"]["time_sampling"], "uniform");
+    assert_eq!(cfg["wam"]["future_target"], "absolute");
+    assert_eq!(cfg["wam"]["shared_pos_2d"], false);
+    assert_eq!(cfg["stats"]["action"]["mode"], "quantile");
+    for bad in [
+        ["--loss-weights", "1,2,3"],
+        ["--time-sampling", "beta:0"],
+        ["--future-target", "residual:-1"],
+        ["--norm", "zscore"],
+    ] {
+        let bad_out = dir.path().join("bad");
+        let mut a = train_args(&tok, &data, bad_out.to_str().unwrap(), "2");
+        a.extend(bad);
+        assert_fails(&a, 2);
+    }
 }
 
 #[test]

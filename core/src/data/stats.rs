@@ -354,7 +354,7 @@ mod tests {
 
     fn ramp_data(i: usize) -> ([f32; 7], [f32; 9]) {
         let t = i as f32 / 499.0;
-        let a = [t * 2.0 - 1.0, t * 0.1, -t, t * t, 3.0 * t, 0.5, if i % 2 == 0 { -1.0 } else { 1.0 }];
+        let a = [t * 2.0 - 1.0, t * 0.1, -t, t * t, 3.0 * t, 0.5, if i.is_multiple_of(2) { -1.0 } else { 1.0 }];
         let p = [t, t * 0.5 + 0.2, t - 0.3, 0.0, 0.0, 0.7 * t, 0.7, 0.04 * t, 0.04 * t];
         (a, p)
     }
@@ -366,8 +366,8 @@ mod tests {
         let data = |i: usize| {
             let t = i as f32 / 499.0;
             let big = if i == 0 { 0.9 } else { 0.1 * t };
-            let jitter = if i % 2 == 0 { 0.003 } else { -0.003 };
-            ([big, t - 0.5, -t, jitter, 0.0, 0.5, if i % 3 == 0 { -1.0 } else { 1.0 }], [t; 9])
+            let jitter = if i.is_multiple_of(2) { 0.003 } else { -0.003 };
+            ([big, t - 0.5, -t, jitter, 0.0, 0.5, if i.is_multiple_of(3) { -1.0 } else { 1.0 }], [t; 9])
         };
         let s = acc_of(500, data).finish().expect("stats");
         assert_eq!(s.action.mode, NormMode::MinMax);

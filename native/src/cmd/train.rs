@@ -11,7 +11,8 @@
 //!   and `checkpoints/latest`, the name of the newest complete one (written last, atomically; older
 //!   checkpoints are then removed);
 //! * `snapshots/step-NNNNNN/model.*` — with `--snapshot-every N`, the evaluation model every N
-//!   steps, kept (success against training steps).
+//!   steps, kept (success against training steps), and with an EMA `trained.*`, the trained weights
+//!   of that step.
 //!
 //! Every file is written atomically, and a checkpoint counts only once `latest` names it. The data order is a function of the seed and the step, so a
 //! killed run resumed with `--resume` reaches the same weights as an uninterrupted one.
@@ -112,6 +113,10 @@ pub struct TrainArgs {
     /// (default: the preset's, true).
     #[arg(long)]
     pos_2d: Option<bool>,
+    /// Side of the latent patch per token of a fresh model (default: the preset's; 1 = one token
+    /// per latent cell, four times the tokens of 2).
+    #[arg(long, value_parser = parse_positive)]
+    patch: Option<usize>,
     /// Action/proprio normalisation of a fresh model: `minmax` (no clipping; the default) or
     /// `quantile` (q01/q99, clamped).
     #[arg(long, value_parser = parse_norm, default_value = "minmax")]
@@ -369,6 +374,9 @@ pub fn run(a: TrainArgs, ui: &Ui) -> anyhow::Result<()> {
             let dir = a.out.join("snapshots").join(format!("step-{step:06}"));
             std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
             save_model(&trainer.eval_model()?, &dir, "model")?;
+            if trainer.ema().is_some() {
+                save_model(trainer.model(), &dir, "trained")?;
+            }
         }
         if step - last_save >= a.checkpoint_every || step == cfg.iters {
             progress.steps = step;
@@ -419,7 +427,7 @@ fn requested_config(a: &TrainArgs, tasks: &[usize]) -> anyhow::Result<RunConfig>
     if let Some(ts) = a.time_sampling {
         model.time_sampling = ts;
     }
-    let arch = a.future_target.is_some() || a.pos_2d.is_some();
+    let arch = a.future_target.is_some() || a.pos_2d.is_some() || a.patch.is_some();
     if a.init.is_some() && arch {
         return Err(BadInput(
             "--future-target and --pos-2d shape a fresh model; a model given with --init keeps its own"
@@ -432,6 +440,9 @@ fn requested_config(a: &TrainArgs, tasks: &[usize]) -> anyhow::Result<RunConfig>
     }
     if let Some(p) = a.pos_2d {
         model.shared_pos_2d = p;
+    }
+    if let Some(p) = a.patch {
+        model.patch = p;
     }
     model.validate().map_err(|e| BadInput(e.to_string()))?;
     Ok(RunConfig {
