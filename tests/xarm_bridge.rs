@@ -142,7 +142,7 @@ fn run_an_untrained_model_against_the_sim_controller() {
     );
     assert_eq!(r["stop"], "Finished", "{v}");
     assert_eq!(r["steps"], 20);
-    assert_eq!(r["model_calls"], 2, "one call per 16-action chunk");
+    assert_eq!(r["model_calls"], 3, "one call per 8 executed actions (the default exec horizon)");
     assert_eq!(v["cameras"], "sim");
     assert!(v["success"].is_boolean());
 }
@@ -160,7 +160,17 @@ fn run_chooses_the_same_first_chunk_as_eval_on_the_same_trial() {
     let rollouts = dir.path().join("rollouts");
     let init = "3";
     let args = ["--json", "eval", "--model", m, "--suite", "kitchen", "--tasks", "0", "--trials", "1"];
-    let more = ["--first-init", init, "--max-steps", "16", "--save-rollouts", rollouts.to_str().unwrap()];
+    // The whole first chunk runs before re-planning on both sides (`--exec-horizon 16`).
+    let more = [
+        "--first-init",
+        init,
+        "--max-steps",
+        "16",
+        "--exec-horizon",
+        "16",
+        "--save-rollouts",
+        rollouts.to_str().unwrap(),
+    ];
     json_ok(&[&args[..], &more[..]].concat());
     let bytes = fs::read(rollouts.join("kitchen/task0/rollout003.mcap")).unwrap();
     let eval = read_episode(&bytes).unwrap();
@@ -170,7 +180,7 @@ fn run_chooses_the_same_first_chunk_as_eval_on_the_same_trial() {
     #[rustfmt::skip]
     let args = [
         "--json", "xarm", "run", "--model", m, "--task", TASK, "--robot", &robot, "--report-ports", &ports,
-        "--init", init, "--max-steps", "16", "--substeps", "10", "--max-joint-speed", "10",
+        "--init", init, "--max-steps", "16", "--exec-horizon", "16", "--substeps", "10", "--max-joint-speed", "10",
         "--max-ang-speed", "12", "--max-speed", "1500", "--max-step", "10", "--max-rot-step", "0.1",
         "--workspace", "150,-450,0,700,450,600",
     ];

@@ -354,7 +354,8 @@ mod tests {
 
     fn ramp_data(i: usize) -> ([f32; 7], [f32; 9]) {
         let t = i as f32 / 499.0;
-        let a = [t * 2.0 - 1.0, t * 0.1, -t, t * t, 3.0 * t, 0.5, if i.is_multiple_of(2) { -1.0 } else { 1.0 }];
+        let a =
+            [t * 2.0 - 1.0, t * 0.1, -t, t * t, 3.0 * t, 0.5, if i.is_multiple_of(2) { -1.0 } else { 1.0 }];
         let p = [t, t * 0.5 + 0.2, t - 0.3, 0.0, 0.0, 0.7 * t, 0.7, 0.04 * t, 0.04 * t];
         (a, p)
     }

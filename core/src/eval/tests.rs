@@ -206,10 +206,13 @@ fn same_config_same_rollouts_and_the_budget_holds() {
         let init = Suite::Goal.init_state(TaskId(t.task), Split::Test, t.init).unwrap();
         assert_eq!(ep.meta.init_id, Some(init.seed));
         assert_eq!(ep.init_state.as_ref(), ep.steps[0].state.as_ref());
-        // Each step's value is its chunk's value: constant over steps 0..16, then the next chunk's.
+        // Each step's value is its chunk's value: constant over each `exec_horizon` steps.
         let v: Vec<f32> = ep.steps.iter().map(|s| s.value.unwrap()).collect();
-        assert!(v[..CHUNK].iter().all(|&x| x == v[0]));
-        assert_eq!(v[CHUNK - 1..].iter().filter(|&&x| x == v[CHUNK]).count(), v.len() - CHUNK);
+        let h = cfg.exec_horizon;
+        assert!(v.iter().enumerate().all(|(i, &x)| x == v[i - i % h]), "{v:?}");
+        if v.len() > h {
+            assert_ne!(v[0], v[h], "a new chunk after {h} steps");
+        }
         assert!((t.last_value - v[v.len() - 1]).abs() < 1e-12);
         // Re-executing the recorded actions from the init state reproduces the recorded states.
         let task = Suite::Goal.task(TaskId(t.task)).unwrap();

@@ -134,7 +134,13 @@ fn runs_at_15_hz_and_moves_as_commanded(servo: ServoTarget) {
     );
     assert_eq!(r.stop, Some(StopReason::Finished), "{r:?}");
     assert_eq!(r.steps, 45);
-    assert_eq!(model.calls.load(Ordering::Relaxed), 45usize.div_ceil(CHUNK), "re-plans once per chunk");
+    let calls = 45usize.div_ceil(cfg.exec_horizon);
+    assert_eq!(
+        model.calls.load(Ordering::Relaxed),
+        calls,
+        "re-plans after every {} actions",
+        cfg.exec_horizon
+    );
     // On a loaded machine a report can go stale (> 100 ms) and a tick's last substeps are held.
     let full = 45 * cfg.substeps;
     assert!(r.commands <= full && r.commands * 10 >= full * 9, "{} of {full} commands", r.commands);
