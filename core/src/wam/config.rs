@@ -123,7 +123,9 @@ pub struct WamConfig {
     pub seed: u64,
 }
 
-/// The presets' residual scale (see [`FutureTarget::Residual`]).
+/// A residual scale that brings a 16-step latent change of the `small` tokenizer to about unit
+/// size (its RMS is about 0.6 on the object demonstrations). The presets predict absolute latents:
+/// in the one-task ablation of `docs/wam-recipe.md` the residual target imagined 1.4 dB worse.
 pub const RESIDUAL_SCALE: f32 = 0.5;
 
 impl Default for WamConfig {
@@ -146,7 +148,7 @@ impl WamConfig {
             time_freq_dim: 32,
             flow_steps: 5,
             loss_weights: LossWeights::default(),
-            future_target: FutureTarget::Residual { scale: RESIDUAL_SCALE },
+            future_target: FutureTarget::Absolute,
             time_sampling: TimeSampling::NoisyBeta { alpha: 1.5 },
             shared_pos_2d: true,
             tokenizer: TokenizerConfig::tiny(),
@@ -168,7 +170,7 @@ impl WamConfig {
             time_freq_dim: 64,
             flow_steps: 5,
             loss_weights: LossWeights::default(),
-            future_target: FutureTarget::Residual { scale: RESIDUAL_SCALE },
+            future_target: FutureTarget::Absolute,
             time_sampling: TimeSampling::NoisyBeta { alpha: 1.5 },
             shared_pos_2d: true,
             tokenizer: TokenizerConfig::small(),

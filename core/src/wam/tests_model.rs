@@ -386,10 +386,17 @@ fn augmented_inputs_and_future_targets_share_their_variant() {
 #[test]
 fn residual_future_target_round_trips_and_zero_is_the_copy() {
     let ep = episode(20, 1, true, 32);
-    let model = tiny_model(&[&ep]);
-    let FutureTarget::Residual { scale } = model.config().future_target else {
-        panic!("the tiny preset uses residual targets")
-    };
+    let base = tiny_model(&[&ep]);
+    let scale = config::RESIDUAL_SCALE;
+    let cfg = WamConfig { future_target: FutureTarget::Residual { scale }, ..base.config().clone() };
+    let model = CandleWam::from_parts(
+        cfg,
+        base.tokenizer_tensors().clone(),
+        base.stats().clone(),
+        None,
+        &Device::Cpu,
+    )
+    .unwrap();
     let set = model.sample_set(&[&ep]).unwrap();
     let batch = set.batch(&[0, 3, 9, 19], 2).unwrap();
     let fb = model.flow_batch(&batch).unwrap();

@@ -106,7 +106,7 @@ pub struct TrainArgs {
     #[arg(long, value_parser = parse_time_sampling)]
     time_sampling: Option<TimeSampling>,
     /// Future-latent target of a fresh model: `absolute`, or `residual:S` for `(future - current) / S`
-    /// (default: the preset's, residual:0.5).
+    /// (default: the preset's, absolute; 0.5 is a good S).
     #[arg(long, value_parser = parse_future_target)]
     future_target: Option<FutureTarget>,
     /// Fixed 2-D cell embedding shared by current and future latent tokens of a fresh model
