@@ -149,7 +149,7 @@ impl WamConfig {
             flow_steps: 5,
             loss_weights: LossWeights::default(),
             future_target: FutureTarget::Absolute,
-            time_sampling: TimeSampling::NoisyBeta { alpha: 1.5 },
+            time_sampling: TimeSampling::Uniform,
             shared_pos_2d: true,
             tokenizer: TokenizerConfig::tiny(),
             text: TextEncoderConfig { dim: 64, ..TextEncoderConfig::default() },
@@ -171,7 +171,7 @@ impl WamConfig {
             flow_steps: 5,
             loss_weights: LossWeights::default(),
             future_target: FutureTarget::Absolute,
-            time_sampling: TimeSampling::NoisyBeta { alpha: 1.5 },
+            time_sampling: TimeSampling::Uniform,
             shared_pos_2d: true,
             tokenizer: TokenizerConfig::small(),
             text: TextEncoderConfig::default(),
@@ -377,6 +377,25 @@ impl TrainConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn flow_times_follow_their_distribution() {
+        let grid: Vec<f32> = (0..10_000).map(|i| (i as f32 + 0.5) / 10_000.0).collect();
+        let mean =
+            |s: TimeSampling| grid.iter().map(|&u| f64::from(s.time(u))).sum::<f64>() / grid.len() as f64;
+        assert_eq!(TimeSampling::Uniform.time(0.25), 0.25);
+        // 1 - t ~ Beta(a, 1) has mean a / (a + 1), so E[t] = 1 / (a + 1): 0.4 for a = 1.5.
+        let beta = TimeSampling::NoisyBeta { alpha: 1.5 };
+        assert!((mean(beta) - 0.4).abs() < 1e-3, "{}", mean(beta));
+        assert!(grid.iter().all(|&u| (0.0..1.0).contains(&beta.time(u))));
+        assert!((mean(TimeSampling::NoisyBeta { alpha: 1.0 }) - 0.5).abs() < 1e-3);
+        let mut cfg = WamConfig::tiny();
+        cfg.time_sampling = TimeSampling::NoisyBeta { alpha: 0.0 };
+        assert!(cfg.validate().is_err());
+        cfg.time_sampling = TimeSampling::Uniform;
+        cfg.future_target = FutureTarget::Residual { scale: -1.0 };
+        assert!(cfg.validate().is_err());
+    }
 
     #[test]
     fn presets_validate_and_round_trip() {

@@ -102,7 +102,7 @@ pub struct TrainArgs {
     #[arg(long, value_parser = parse_weights)]
     loss_weights: Option<LossWeights>,
     /// Flow-time distribution: `uniform`, or `beta:A` for `1 - t ~ Beta(A, 1)` (default: the
-    /// preset's, beta:1.5).
+    /// preset's, uniform; beta:1.5 is pi0's).
     #[arg(long, value_parser = parse_time_sampling)]
     time_sampling: Option<TimeSampling>,
     /// Future-latent target of a fresh model: `absolute`, or `residual:S` for `(future - current) / S`
