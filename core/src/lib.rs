@@ -22,6 +22,7 @@ pub mod error;
 pub mod eval;
 pub mod regen;
 pub mod render;
+pub mod rng;
 pub mod sim;
 pub mod suites;
 pub mod wam;

@@ -1,4 +1,4 @@
-//! `regen`: the ReGen command-line interface (DESIGN.md §8).
+//! `regen`: the ReGen command-line interface (`docs/architecture.md` §8).
 //!
 //! Every subcommand takes the global flags `--json` (a machine-readable summary on stdout) and
 //! `--quiet` (no progress bars or notices). Errors print one line, `error: <cause>`, on stderr;

@@ -1,8 +1,8 @@
 //! # regen-web
 //!
-//! The browser facade over [`regen_core`]. This crate builds for `wasm32-unknown-unknown`; the page
-//! that imagines replays in the browser (wasm-bindgen exports, `www/`) arrives with the World Action
-//! Model. For now it exposes the pieces the page will list: suites and their instructions.
+//! The browser facade over [`regen_core`]. This crate builds for `wasm32-unknown-unknown`. The page
+//! that imagines replays in the browser (wasm-bindgen exports, `www/`) is not built yet; today the
+//! crate exposes what such a page lists first: the suites and their instructions.
 //!
 //! ```
 //! let goal = regen_web::instructions("goal").unwrap();

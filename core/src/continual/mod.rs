@@ -1,4 +1,4 @@
-//! Continual learning (DESIGN.md §7): the stage plan, the eight strategies and their mechanisms.
+//! Continual learning (`docs/architecture.md` §7): the stage plan, the eight strategies and their mechanisms.
 //!
 //! Stage 1 trains (or loads) the base tasks; each later stage fine-tunes the previous stage's
 //! checkpoint on the new task's demonstrations plus the strategy's replay. This module holds what is

@@ -1,4 +1,5 @@
-//! The episode contract (DESIGN.md §3): what the simulator, the xArm bridge and ReGen all record.
+//! The episode contract (`docs/architecture.md` §5): what the simulator, the xArm bridge and ReGen
+//! all record.
 
 use serde::{Deserialize, Serialize};
 

@@ -42,3 +42,22 @@ impl Image {
         out
     }
 }
+
+/// Peak signal-to-noise ratio of two RGB8 images, dB (capped at 100 for identical images; NaN when
+/// their sizes differ).
+pub fn psnr(a: &Image, b: &Image) -> f32 {
+    if a.width != b.width || a.height != b.height || a.data.len() != b.data.len() || a.data.is_empty() {
+        return f32::NAN;
+    }
+    let se: f64 = a.data.iter().zip(&b.data).map(|(x, y)| (f64::from(*x) - f64::from(*y)).powi(2)).sum();
+    let mse = se / a.data.len() as f64;
+    if mse == 0.0 { 100.0 } else { (10.0 * (255.0f64 * 255.0 / mse).log10()).min(100.0) as f32 }
+}
+
+/// Mean per-image PSNR of two equally long lists (NaN when empty or mismatched).
+pub fn mean_psnr(a: &[Image], b: &[Image]) -> f32 {
+    if a.is_empty() || a.len() != b.len() {
+        return f32::NAN;
+    }
+    a.iter().zip(b).map(|(x, y)| psnr(x, y)).sum::<f32>() / a.len() as f32
+}

@@ -19,9 +19,8 @@
 use serde::{Deserialize, Serialize};
 
 use super::call_seed;
-use crate::data::{Episode, NormStats, Observation};
+use crate::data::{Episode, NormStats, Observation, psnr};
 use crate::error::{Error, Result};
-use crate::wam::tokenizer::psnr;
 use crate::wam::value::{GAMMA, future_index, value_target};
 use crate::wam::{ACTION_DIM, CHUNK, PredictOptions, Prediction, WorldActionModel};
 

@@ -1,4 +1,4 @@
-//! The paper's continual-learning metrics (DESIGN.md §7): FWT, NBT and AUC.
+//! The paper's continual-learning metrics (`docs/architecture.md` §7): FWT, NBT and AUC.
 //!
 //! With `r[p][n]` the success of unit `n` after training stage `p` (1-based, `N` units, one per stage):
 //!

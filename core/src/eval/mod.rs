@@ -1,4 +1,4 @@
-//! Evaluation of a [`WorldActionModel`] (DESIGN.md §7).
+//! Evaluation of a [`WorldActionModel`] (`docs/architecture.md` §7).
 //!
 //! - [`evaluate`] (closed loop, [`rollout`]): every task of an [`EvalConfig`] is tried from `trials`
 //!   init states of a split (the test split by default) in the simulator. Many environments run at
@@ -28,6 +28,7 @@ mod tests_imagine;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::rng::splitmix64;
 use crate::suites::{Split, Suite, TRAIN_INITS, TaskId};
 use crate::wam::PredictOptions;
 
@@ -171,15 +172,7 @@ pub struct EvalReport {
     pub mean_success: f64,
 }
 
-/// splitmix64 finaliser.
-pub(crate) fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
 /// Noise seed of model call `index` (re-planning round, or sample batch) under base seed `seed`.
 pub fn call_seed(seed: u64, index: usize) -> u64 {
-    mix(seed ^ mix(0x4556_414C_0000_0000 ^ index as u64))
+    splitmix64(seed ^ splitmix64(0x4556_414C_0000_0000 ^ index as u64))
 }

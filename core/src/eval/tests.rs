@@ -7,6 +7,7 @@ use super::*;
 use crate::data::{Episode, Observation, Source, episode_to_bytes, read_episode};
 use crate::error::Result;
 use crate::render::Renderer;
+use crate::rng::splitmix64 as mix;
 use crate::sim::Action;
 use crate::suites::{Split, Suite, TaskId, run_expert};
 use crate::wam::{CHUNK, PredictOptions, Prediction, WorldActionModel};

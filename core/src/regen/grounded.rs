@@ -1,5 +1,5 @@
-//! The grounded check (DESIGN.md §7): re-execute each pseudo-trajectory's actions in the simulator
-//! and compare what the WAM imagined with what happens.
+//! The grounded check (`docs/architecture.md` §7): re-execute each pseudo-trajectory's actions in
+//! the simulator and compare what the WAM imagined with what happens.
 //!
 //! World: the previous task's predicates are checked in a world whose scene is the seed's. When the
 //! seed's scene (built with the seed task's layout from its init state, then set to the seed's
@@ -20,12 +20,12 @@
 use serde::{Deserialize, Serialize};
 
 use super::trajectory::PseudoTrajectory;
+use crate::data::psnr;
 use crate::error::{Error, Result};
 use crate::render::Renderer;
 use crate::sim::{Action, SimState, World};
 use crate::suites::{Split, Suite, TRAIN_INITS, Task, TaskId, render_states};
 use crate::wam::CHUNK;
-use crate::wam::tokenizer::psnr;
 
 /// Which world a trajectory was re-executed in (see the [module docs](self)).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

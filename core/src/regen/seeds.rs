@@ -5,8 +5,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::data::{Episode, Observation};
 use crate::error::{Error, Result};
-use crate::eval::mix;
 use crate::render::Renderer;
+use crate::rng::splitmix64 as mix;
 use crate::sim::SimState;
 use crate::suites::{InitState, Split, Suite, TRAIN_INITS, TaskId, render_world};
 use crate::wam::CHUNK;

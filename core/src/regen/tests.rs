@@ -4,7 +4,7 @@
 use super::*;
 use crate::data::{Image, Observation, Source, StatsAccumulator, episode_to_bytes, read_episode};
 use crate::error::{Error, Result};
-use crate::eval::mix;
+use crate::rng::splitmix64 as mix;
 use crate::suites::Suite;
 use crate::wam::{CHUNK, PredictOptions, Prediction, WorldActionModel};
 

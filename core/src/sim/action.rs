@@ -1,4 +1,4 @@
-//! The action contract (DESIGN.md §3) and its scale.
+//! The action contract (`docs/architecture.md` §4) and its scale.
 
 use serde::{Deserialize, Serialize};
 

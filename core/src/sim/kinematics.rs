@@ -1,6 +1,6 @@
 //! xArm7 forward kinematics, geometric Jacobian and damped-least-squares inverse kinematics.
 //!
-//! Geometry: the Modified D-H (Craig) table of the xArm7 (reference `xarm-protocol.md` §5.1), per
+//! Geometry: the Modified D-H (Craig) table of the xArm7 (`docs/xarm-protocol.md` §5.1), per
 //! link `RotX(alpha)·TransX(a)·RotZ(theta)·TransZ(d)`, all theta offsets zero. Every joint turns
 //! about the local +z axis of its MDH frame. The flange (`link_eef`) coincides with the joint-7
 //! frame. Everything here is in **metres and radians**, in the robot base frame (z up); the

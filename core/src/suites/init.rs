@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use super::Suite;
 use crate::error::{Error, Result};
+use crate::rng::splitmix64;
 use crate::sim::kinematics::READY_JOINTS;
 
 /// Number of fixed train init states per task (as LIBERO's `.pruned_init` files).
@@ -37,13 +38,6 @@ pub struct InitState {
     pub seed: u64,
 }
 
-fn splitmix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
 impl InitState {
     /// The init state `index` of (suite, task, split). Train indices must be < [`TRAIN_INITS`].
     pub fn new(suite: Suite, task: usize, split: Split, index: usize) -> Result<InitState> {
@@ -56,7 +50,7 @@ impl InitState {
             Split::Train => 0x5452_4149_4E00_0000,
             Split::Test => 0x5445_5354_0000_0000,
         };
-        let seed = splitmix(splitmix(split_tag ^ suite_tag) ^ ((task as u64) << 32 | index as u64));
+        let seed = splitmix64(splitmix64(split_tag ^ suite_tag) ^ ((task as u64) << 32 | index as u64));
         Ok(InitState { suite, task, split, index, seed })
     }
 

@@ -1,4 +1,4 @@
-//! Checkpoints of [`CandleWam`]: safetensors bytes plus a JSON config (DESIGN.md §3, "Weights").
+//! Checkpoints of [`CandleWam`]: safetensors bytes plus a JSON config (`docs/architecture.md` §6).
 //!
 //! * safetensors: the transformer's tensors under `dit.`, the frozen tokenizer's under `tokenizer.`,
 //!   and `__metadata__` `{"format": "regen-wam/candle-flow-dit"}` (one key, so the bytes are

@@ -12,10 +12,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::dit::TargetLayout;
 use super::text::TextEncoderConfig;
 use super::tokenizer::TokenizerConfig;
-use super::{CHUNK, PROPRIO_DIM};
+use super::{ACTION_DIM, CHUNK, PROPRIO_DIM};
 use crate::error::{Error, Result};
 
 /// Weights of the parts of the flow-matching loss (each part's mean squared error is multiplied by
@@ -371,6 +370,45 @@ impl TrainConfig {
         let p = ((step - self.warmup_steps) as f64 / span as f64).min(1.0);
         let cos = 0.5 * (1.0 + (std::f64::consts::PI * p).cos());
         self.lr * (self.min_lr_ratio + (1.0 - self.min_lr_ratio) * cos)
+    }
+}
+
+/// Offsets of the parts of the flat target vector `[actions | latents (agentview, wrist) | proprio |
+/// value]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TargetLayout {
+    /// Action-chunk length.
+    pub chunk: usize,
+    /// Latent tokens per camera.
+    pub tokens: usize,
+    /// Features per latent token.
+    pub token_dim: usize,
+}
+
+impl TargetLayout {
+    /// Number of action entries (`chunk * 7`).
+    pub fn action_len(&self) -> usize {
+        self.chunk * ACTION_DIM
+    }
+    /// Number of latent entries (both cameras).
+    pub fn latent_len(&self) -> usize {
+        2 * self.tokens * self.token_dim
+    }
+    /// Offset of the future proprio.
+    pub fn proprio_offset(&self) -> usize {
+        self.action_len() + self.latent_len()
+    }
+    /// Offset of the value entry.
+    pub fn value_offset(&self) -> usize {
+        self.proprio_offset() + PROPRIO_DIM
+    }
+    /// Length `F` of the flat target vector.
+    pub fn len(&self) -> usize {
+        self.value_offset() + 1
+    }
+    /// Always false (a layout holds at least the proprio and the value).
+    pub fn is_empty(&self) -> bool {
+        false
     }
 }
 

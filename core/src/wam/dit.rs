@@ -16,53 +16,13 @@
 
 use candle_core::{Module, Tensor};
 use candle_nn::{Init, Linear, VarBuilder};
-use rand::Rng;
 
-use super::config::WamConfig;
+use super::config::{TargetLayout, WamConfig};
 use super::fused::{self, composed};
 use super::lora::LoraAdapter;
 use super::ops;
 use super::{ACTION_DIM, PROPRIO_DIM};
 use crate::error::{Error, Result};
-
-/// Offsets of the parts of the flat target vector `[actions | latents (agentview, wrist) | proprio |
-/// value]`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct TargetLayout {
-    /// Action-chunk length.
-    pub chunk: usize,
-    /// Latent tokens per camera.
-    pub tokens: usize,
-    /// Features per latent token.
-    pub token_dim: usize,
-}
-
-impl TargetLayout {
-    /// Number of action entries (`chunk * 7`).
-    pub fn action_len(&self) -> usize {
-        self.chunk * ACTION_DIM
-    }
-    /// Number of latent entries (both cameras).
-    pub fn latent_len(&self) -> usize {
-        2 * self.tokens * self.token_dim
-    }
-    /// Offset of the future proprio.
-    pub fn proprio_offset(&self) -> usize {
-        self.action_len() + self.latent_len()
-    }
-    /// Offset of the value entry.
-    pub fn value_offset(&self) -> usize {
-        self.proprio_offset() + PROPRIO_DIM
-    }
-    /// Length `F` of the flat target vector.
-    pub fn len(&self) -> usize {
-        self.value_offset() + 1
-    }
-    /// Always false (a layout holds at least the proprio and the value).
-    pub fn is_empty(&self) -> bool {
-        false
-    }
-}
 
 /// What the transformer is conditioned on (all on the model's device, f32).
 #[derive(Clone, Debug)]
@@ -434,20 +394,5 @@ pub fn shared_cell_embedding(grid: usize, d: usize, chunk: usize) -> Vec<f32> {
             }
         }
     }
-    out
-}
-
-/// `n` standard-normal samples scaled by `std` (Box-Muller on `rng`; reproducible across platforms).
-pub fn gaussian(rng: &mut impl Rng, n: usize, std: f32) -> Vec<f32> {
-    let mut out = Vec::with_capacity(n + 1);
-    while out.len() < n {
-        let u1: f32 = rng.random::<f32>().max(f32::MIN_POSITIVE);
-        let u2: f32 = rng.random::<f32>();
-        let r = (-2.0 * u1.ln()).sqrt() * std;
-        let a = std::f32::consts::TAU * u2;
-        out.push(r * a.cos());
-        out.push(r * a.sin());
-    }
-    out.truncate(n);
     out
 }

@@ -1,5 +1,5 @@
-//! World Action Models (DESIGN.md §5): the [`WorldActionModel`] trait that ReGen, evaluation and the
-//! continual-learning strategies use, and the default compact candle model.
+//! World Action Models (`docs/architecture.md` §7): the [`WorldActionModel`] trait that ReGen,
+//! evaluation and the continual-learning strategies use, and the default compact candle model.
 //!
 //! The trait speaks plain Rust types ([`Observation`], instructions as text) so that any model — the
 //! default candle WAM, a larger port, a remote server — can stand behind it.

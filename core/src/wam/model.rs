@@ -16,7 +16,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::config::{FutureTarget, TrainConfig, WamConfig};
-use super::dit::{Condition, Dit, gaussian, patchify, unpatchify};
+use super::dit::{Condition, Dit, patchify, unpatchify};
 use super::ema::Ema;
 use super::fused::sum_squares;
 use super::lora::{LoraAdapter, LoraConfig};
@@ -28,6 +28,7 @@ use super::tokenizer::{ImageTokenizer, images_to_tensor, tensor_to_images};
 use super::{ACTION_DIM, PROPRIO_DIM, PredictOptions, Prediction, WorldActionModel};
 use crate::data::{Episode, NormStats, Observation};
 use crate::error::{Error, Result};
+use crate::rng::gaussian;
 
 /// The default candle WAM (see the module docs). Not `Clone`: its variables are shared handles, so use
 /// [`CandleWam::deep_clone`] for an independent copy.

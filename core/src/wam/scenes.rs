@@ -12,6 +12,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::data::Image;
 use crate::error::{Error, Result};
 use crate::render::{Renderer, View};
+use crate::rng::splitmix64;
 use crate::sim::{Action, SimState, World};
 use crate::suites::{InitState, Split, Suite, TaskId};
 
@@ -33,16 +34,10 @@ pub struct RandomScene {
     pub state: SimState,
 }
 
-fn splitmix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
 /// Builds and drives scene `index` of (suite, seed); returns the scene and its world.
 fn drive(suite: Suite, seed: u64, index: usize) -> Result<(RandomScene, World)> {
-    let stream = splitmix(splitmix(seed ^ (suite as u64 + 1).wrapping_mul(0xA5A5_0000_0000)) ^ index as u64);
+    let stream =
+        splitmix64(splitmix64(seed ^ (suite as u64 + 1).wrapping_mul(0xA5A5_0000_0000)) ^ index as u64);
     let mut rng = ChaCha8Rng::seed_from_u64(stream);
     let task_id = TaskId(rng.random_range(0..suite.num_tasks()));
     // Test-split indices far from the ones evaluation uses first.

@@ -6,7 +6,7 @@ use candle_nn::{VarBuilder, VarMap};
 
 use super::ops::{seeded_var_builder, vars_without_grad};
 use super::tokenizer::*;
-use crate::data::Image;
+use crate::data::{Image, mean_psnr, psnr};
 
 /// Synthetic scene-like images: a background, two coloured rectangles and a darker band.
 fn synthetic(n: usize, res: u32) -> Vec<Image> {

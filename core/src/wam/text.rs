@@ -1,15 +1,16 @@
 //! The instruction encoder: a deterministic hashed bag of features, with no learned weights.
 //!
-//! Choice (DESIGN.md §5): the WAM needs an instruction embedding that tells the 33 instructions of the
-//! four suites apart, is identical natively and in wasm, and needs no download. A pretrained language
-//! model (T5, CLIP) would be hundreds of megabytes and slow in the browser, and the benchmark only
-//! ever sees these 33 fixed sentences, so the encoder is a feature hash: the text is lower-cased,
-//! punctuation becomes spaces, and its words, word bigrams (so word order matters: "the bowl on the
-//! plate" vs "the plate on the bowl") and the character trigrams of each word (robust to
-//! inflections and typos) are hashed with seeded FNV-1a into a `dim`-dimensional signed bag (the
-//! sign is a second hash bit, so collisions cancel on average instead of piling up), then
-//! L2-normalised. Very frequent function words get a lower weight. The policy learns a projection
-//! of this vector; the [`TextEncoderConfig`] is stored in checkpoints so that encodings match.
+//! Choice (`docs/architecture.md` §7): the WAM needs an instruction embedding that tells the 33
+//! instructions of the four suites apart, is identical natively and in wasm, and needs no download.
+//! A pretrained language model (T5, CLIP) would be hundreds of megabytes and slow in the browser,
+//! and the benchmark only ever sees these 33 fixed sentences, so the encoder is a feature hash: the
+//! text is lower-cased, punctuation becomes spaces, and its words, word bigrams (so word order
+//! matters: "the bowl on the plate" vs "the plate on the bowl") and the character trigrams of each
+//! word (robust to inflections and typos) are hashed with seeded FNV-1a into a `dim`-dimensional
+//! signed bag (the sign is a second hash bit, so collisions cancel on average instead of piling
+//! up), then L2-normalised. Very frequent function words get a lower weight. The policy learns a
+//! projection of this vector; the [`TextEncoderConfig`] is stored in checkpoints so that encodings
+//! match.
 
 use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};

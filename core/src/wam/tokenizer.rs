@@ -18,7 +18,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::ops::{mse, pixel_shuffle, pixel_unshuffle, seeded_var_builder};
-use crate::data::Image;
+use crate::data::{Image, mean_psnr};
 use crate::error::{Error, Result};
 
 /// Hyper-parameters of the [`ImageTokenizer`] (stored in checkpoints).
@@ -288,25 +288,6 @@ pub fn tensor_to_images(t: &Tensor) -> Result<Vec<Image>> {
     Ok((0..b)
         .map(|i| Image { width: w as u32, height: h as u32, data: bytes[i * n..(i + 1) * n].to_vec() })
         .collect())
-}
-
-/// Peak signal-to-noise ratio of two RGB8 images, dB (capped at 100 for identical images; NaN when
-/// their sizes differ).
-pub fn psnr(a: &Image, b: &Image) -> f32 {
-    if a.width != b.width || a.height != b.height || a.data.len() != b.data.len() || a.data.is_empty() {
-        return f32::NAN;
-    }
-    let se: f64 = a.data.iter().zip(&b.data).map(|(x, y)| (f64::from(*x) - f64::from(*y)).powi(2)).sum();
-    let mse = se / a.data.len() as f64;
-    if mse == 0.0 { 100.0 } else { (10.0 * (255.0f64 * 255.0 / mse).log10()).min(100.0) as f32 }
-}
-
-/// Mean per-image PSNR of two equally long lists (NaN when empty or mismatched).
-pub fn mean_psnr(a: &[Image], b: &[Image]) -> f32 {
-    if a.is_empty() || a.len() != b.len() {
-        return f32::NAN;
-    }
-    a.iter().zip(b).map(|(x, y)| psnr(x, y)).sum::<f32>() / a.len() as f32
 }
 
 /// What [`train_tokenizer`] did.

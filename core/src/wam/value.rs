@@ -1,4 +1,4 @@
-//! Value targets as in Cosmos-Policy (DESIGN.md §5).
+//! Value targets as in Cosmos-Policy (`docs/architecture.md` §7).
 //!
 //! The reward is sparse and terminal: 1 at the last step of a successful episode, 0 elsewhere. The value
 //! target of step `t` is the discounted return seen from the *future* frame `min(t + H, T - 1)` that the

@@ -18,7 +18,8 @@ use clap::Args;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use regen_core::data::{Episode, Observation};
-use regen_core::wam::dit::{Condition, gaussian};
+use regen_core::rng::gaussian;
+use regen_core::wam::dit::Condition;
 use regen_core::wam::tokenizer::images_to_tensor;
 use regen_core::wam::{FlowBatch, WorldActionModel};
 

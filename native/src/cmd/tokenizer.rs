@@ -11,14 +11,13 @@ use std::time::Instant;
 use candle_core::{DType, Device};
 use candle_nn::VarBuilder;
 use clap::Args;
+use regen_core::data::mean_psnr;
 use regen_core::render::Renderer;
 use regen_core::suites::Suite;
 use regen_core::wam::WamConfig;
 use regen_core::wam::checkpoint::tokenizer_to_bytes;
 use regen_core::wam::scenes::render_random_scenes;
-use regen_core::wam::tokenizer::{
-    ImageTokenizer, TokenizerConfig, TokenizerReport, mean_psnr, train_tokenizer,
-};
+use regen_core::wam::tokenizer::{ImageTokenizer, TokenizerConfig, TokenizerReport, train_tokenizer};
 use serde::Serialize;
 
 use crate::args::parse_positive;

@@ -1,4 +1,4 @@
-//! Report builders for continual-learning results (DESIGN.md §7, "Analyses"): SVG plots ([`svg`]) and
+//! Report builders for continual-learning results (`docs/continual.md`, "Analyses"): SVG plots ([`svg`]) and
 //! Markdown tables ([`markdown`]).
 //!
 //! Everything here builds a `String` and does no I/O (the caller writes the files atomically); the

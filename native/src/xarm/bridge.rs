@@ -1,4 +1,4 @@
-//! The policy loop (DESIGN.md §8): a [`WorldActionModel`] drives an xArm7 controller through our
+//! The policy loop (`docs/architecture.md` §8): a [`WorldActionModel`] drives an xArm7 controller through our
 //! [`XarmClient`] at the control rate (15 Hz), with the [`Safety`] layer on every command and a
 //! watchdog that holds or stops the arm.
 //!
@@ -219,7 +219,7 @@ pub struct BridgeReport {
     pub stop_ms: Option<f64>,
 }
 
-/// The proprio vector (DESIGN.md §3) of a reported TCP pose (mm, rpy), joints and gripper units.
+/// The proprio vector (`docs/architecture.md` §4) of a reported TCP pose (mm, rpy), joints and gripper units.
 /// A rotation has two quaternions (q and −q); the simulator's comes from its forward kinematics,
 /// so the sign is the one that agrees with the FK of the reported `joints` (what the model was
 /// trained on), not whatever the roll/pitch/yaw conversion happens to give.

@@ -1,6 +1,6 @@
 //! [`XarmClient`]: our client of an xArm7 controller (real, or the simulated one) — the control
 //! socket with one outstanding request at a time, report sockets that keep an [`ArmStatus`]
-//! current, and typed calls for the registers the bridge uses (reference `xarm-protocol.md` §10).
+//! current, and typed calls for the registers the bridge uses (`docs/xarm-protocol.md` §10).
 
 mod gripper;
 mod reports;

@@ -1,5 +1,5 @@
 //! A simulated xArm7 controller that the official Python SDK and our [`XarmClient`] can drive
-//! (reference `xarm-protocol.md` §9).
+//! (`docs/xarm-protocol.md` §9).
 //!
 //! It listens on a control port (502 on hardware) and the three report ports (30001 normal at
 //! 5 Hz, 30002 rich at 5 Hz, 30003 real at 100 Hz), answers every register (typed replies for the

@@ -1,5 +1,5 @@
 //! Errors of the xArm7 bridge, and the controller's error, warning and gripper codes as types
-//! (reference `xarm-protocol.md` §7).
+//! (`docs/xarm-protocol.md` §7).
 
 use std::fmt;
 use std::time::Duration;

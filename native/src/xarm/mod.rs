@@ -1,6 +1,6 @@
-//! The xArm7 bridge (DESIGN.md §8): the UFACTORY private TCP protocol codec, our client, and a
+//! The xArm7 bridge (`docs/architecture.md` §8): the UFACTORY private TCP protocol codec, our client, and a
 //! simulated controller that the official Python SDK can drive (reference
-//! `shared/reference/xarm-protocol.md`).
+//! `docs/xarm-protocol.md`).
 //!
 //! - [`codec`]: frames, registers, typed commands and replies, gripper Modbus-RTU, report frames.
 //! - [`client`]: [`XarmClient`](client::XarmClient), control + report sockets, typed calls.

@@ -2,7 +2,7 @@
 //! simulator's [`Pose`] (metres, unit quaternion).
 //!
 //! The xArm's roll/pitch/yaw are fixed-axis XYZ angles: `R = Rz(yaw)·Ry(pitch)·Rx(roll)`
-//! (reference `xarm-protocol.md` §3.3). Conversions run in f64.
+//! (`docs/xarm-protocol.md` §3.3). Conversions run in f64.
 
 use regen_core::glam::{DMat3, DQuat, DVec3, Quat, Vec3};
 use regen_core::sim::Pose;

@@ -185,7 +185,8 @@ impl World {
         self.grasp.map(|g| self.bodies[g.body].name.as_str())
     }
 
-    /// Proprio (DESIGN.md §3): TCP position (base frame, m), quaternion xyzw, finger positions (m).
+    /// Proprio (`docs/architecture.md` §4): TCP position (base frame, m), quaternion xyzw, finger
+    /// positions (m).
     pub fn proprio(&self) -> [f32; 9] {
         let t = kinematics::tcp_pose(&self.q, GRIPPER_TCP_OFFSET);
         let half = self.gripper_gap() * 0.5;

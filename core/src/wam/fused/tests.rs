@@ -6,7 +6,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::composed;
-use crate::wam::dit::gaussian;
+use crate::rng::gaussian;
 
 /// A kernel under test: its fused form and its composed form over the same inputs.
 type Kernel = fn(&[Tensor]) -> crate::error::Result<Tensor>;

@@ -1,4 +1,5 @@
-//! `regen continual`: the continual-learning benchmark, from nothing to the table (DESIGN.md §7).
+//! `regen continual`: the continual-learning benchmark, from nothing to the table
+//! (`docs/architecture.md` §7).
 //!
 //! `regen continual --suite S --methods seq-ft,er,regen,... [--preset quick|paper] --out DIR`:
 //! 1. records train-split demonstrations of every task of the suite into `DIR/demos` (unless

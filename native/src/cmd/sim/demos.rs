@@ -6,7 +6,7 @@
 //! (suite, task, init, resolution) is kept, not recomputed, so an interrupted run resumes. Failed
 //! expert runs write nothing (and are simply retried, deterministically, on a rerun).
 //!
-//! Expert seeds: episode `i` of task `k` uses `mix(seed, k, i)`, so the runs do not depend on which
+//! Expert seeds: episode `i` of task `k` uses `splitmix64(seed, k, i)`, so the runs do not depend on which
 //! other tasks or how many episodes are requested.
 
 use std::path::{Path, PathBuf};
@@ -15,6 +15,7 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::Args;
 use regen_core::data::{Episode, StatsAccumulator, read_episode};
+use regen_core::rng::splitmix64;
 use regen_core::suites::{Split, Suite, Task, TaskId};
 use serde::{Deserialize, Serialize};
 
@@ -99,17 +100,9 @@ enum Slot {
     Run(usize),
 }
 
-/// splitmix64 finaliser.
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
 /// The expert seed of episode `index` of task `task`.
 pub fn expert_seed(seed: u64, task: usize, index: usize) -> u64 {
-    mix(seed ^ mix(((task as u64) << 32) | index as u64))
+    splitmix64(seed ^ splitmix64(((task as u64) << 32) | index as u64))
 }
 
 /// `OUT/<suite>/task<k>/ep<iii>.mcap`.

@@ -1,5 +1,5 @@
 //! The gripper calls of [`XarmClient`]: Modbus-RTU through the tool RS485 tunnel (register 124)
-//! and the tool board's baud register (128), reference `xarm-protocol.md` §3.6.
+//! and the tool board's baud register (128), see `docs/xarm-protocol.md` §3.6.
 
 use std::time::{Duration, Instant};
 

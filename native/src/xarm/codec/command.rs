@@ -1,6 +1,6 @@
-//! Typed requests: each [`Command`] knows its register and its parameter layout (reference
-//! `xarm-protocol.md` §3). Units on the wire are millimetres and radians; a non-finite coordinate
-//! or joint (the SDK sends +inf for "unspecified") means "keep the current value".
+//! Typed requests: each [`Command`] knows its register and its parameter layout
+//! (`docs/xarm-protocol.md` §3). Units on the wire are millimetres and radians; a non-finite
+//! coordinate or joint (the SDK sends +inf for "unspecified") means "keep the current value".
 
 use super::register as reg;
 use super::wire::{Cursor, f32s_bytes, put_f32s};

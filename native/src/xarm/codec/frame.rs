@@ -1,5 +1,5 @@
 //! Control-socket framing (port 502): requests, responses, motion feedback, and a reassembly
-//! buffer for partial or coalesced TCP reads (reference `xarm-protocol.md` §2).
+//! buffer for partial or coalesced TCP reads (`docs/xarm-protocol.md` §2).
 //!
 //! Every frame is `tid: u16 BE, protocol: u16 BE, length: u16 BE` followed by `length` bytes. A
 //! request carries `register, params…`; a response `register, status, data…`. Parameter floats are

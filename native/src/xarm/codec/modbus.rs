@@ -1,5 +1,5 @@
 //! Modbus-RTU PDUs (without CRC) tunnelled through register 124 to the xArm Gripper, and the
-//! gripper's register map (reference `xarm-protocol.md` §3.6). Modbus values are big-endian.
+//! gripper's register map (`docs/xarm-protocol.md` §3.6). Modbus values are big-endian.
 
 use super::wire::Cursor;
 use crate::xarm::error::{Result, XarmError};

@@ -1,4 +1,4 @@
-//! Register (command code) numbers of the private protocol (reference `xarm-protocol.md` §3;
+//! Register (command code) numbers of the private protocol (`docs/xarm-protocol.md` §3;
 //! the SDK's `UxbusReg`). Only the ones the bridge and the simulated controller use are named.
 
 /// GET_VERSION: 40-byte version string.

@@ -1,5 +1,5 @@
 //! Typed reply data (the bytes after the status byte), encoders for the controller and decoders
-//! for the client (reference `xarm-protocol.md` §3).
+//! for the client (`docs/xarm-protocol.md` §3).
 
 use std::fmt;
 

@@ -1,5 +1,5 @@
 //! Report frames pushed on ports 30001 ("normal", 145 B), 30002 ("rich", 587 B) and 30003
-//! ("real", 87 B or 135 B with a force/torque sensor) (reference `xarm-protocol.md` §4).
+//! ("real", 87 B or 135 B with a force/torque sensor) (`docs/xarm-protocol.md` §4).
 //!
 //! Each frame starts with its total length as a big-endian u32 (the 4 bytes included); floats
 //! are little-endian; joints in rad, positions in mm.

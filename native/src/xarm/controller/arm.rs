@@ -1,6 +1,6 @@
 //! The simulated arm: state machine (enable, modes, states, errors, e-stop), the mode-0 command
 //! queue, modes 6/7 online replanning, mode-1 servo targets, and the time step that executes it
-//! all (reference `xarm-protocol.md` §6 and §9). Pure state: no sockets, no clocks.
+//! all (`docs/xarm-protocol.md` §6 and §9). Pure state: no sockets, no clocks.
 //!
 //! The arm is the core simulator's xArm7: joints within [`JOINT_LIMITS`], poses from its forward
 //! kinematics ([`flange_pose`]) and Cartesian targets through its damped-least-squares

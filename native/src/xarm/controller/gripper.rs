@@ -1,5 +1,5 @@
 //! The simulated xArm Gripper (Modbus-RTU slave 8 behind tool RS485 host 9) and the tool board's
-//! registers that the SDK touches (reference `xarm-protocol.md` §3.6).
+//! registers that the SDK touches (`docs/xarm-protocol.md` §3.6, §9.6).
 //!
 //! Positions are xArm units, 0 = closed, [`hand::GRIPPER_OPEN`] = 850 = fully open, the same
 //! scale as the core simulator's gripper ([`hand::gap_of_units`] gives the finger gap).

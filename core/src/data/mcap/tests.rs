@@ -7,10 +7,10 @@ use glam::{Quat, Vec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::mcap_scan::scan;
-use super::mcap_schema::*;
-use super::mcap_write::write_episode_with;
-use super::*;
+use super::scan::scan;
+use super::schema::*;
+use super::write::write_episode_with;
+use crate::data::*;
 use crate::error::Error;
 use crate::sim::{Pose, SimState};
 
@@ -68,15 +68,15 @@ pub(crate) fn synthetic(n: usize, side: u32, values: bool, states: bool, seed: u
     }
 }
 
-fn bytes_with(ep: &Episode, compression: Option<mcap::Compression>) -> Vec<u8> {
+fn bytes_with(ep: &Episode, compression: Option<::mcap::Compression>) -> Vec<u8> {
     let mut cursor = Cursor::new(Vec::new());
     write_episode_with(&mut cursor, ep, compression).expect("write");
     cursor.into_inner()
 }
 
-fn compressions() -> Vec<Option<mcap::Compression>> {
+fn compressions() -> Vec<Option<::mcap::Compression>> {
     #[cfg(feature = "native")]
-    return vec![None, Some(mcap::Compression::Lz4)];
+    return vec![None, Some(::mcap::Compression::Lz4)];
     #[cfg(not(feature = "native"))]
     return vec![None];
 }
@@ -188,7 +188,7 @@ fn rewrite_filtered(
         Ok(())
     })
     .expect("scan");
-    let mut w = mcap::Writer::new(Cursor::new(Vec::new())).expect("writer");
+    let mut w = ::mcap::Writer::new(Cursor::new(Vec::new())).expect("writer");
     let mut ids = BTreeMap::new();
     for ch in &channels {
         let schema = ch.schema.as_ref().expect("schema");
@@ -200,7 +200,7 @@ fn rewrite_filtered(
     }
     for (id, info, data) in msgs {
         if let Some(&channel_id) = ids.get(&id) {
-            let header = mcap::records::MessageHeader {
+            let header = ::mcap::records::MessageHeader {
                 channel_id,
                 sequence: info.sequence,
                 log_time: info.log_time,
@@ -332,7 +332,7 @@ fn absurd_sizes_are_rejected() {
         Ok(())
     })
     .expect("scan");
-    let mut w = mcap::Writer::new(Cursor::new(Vec::new())).expect("writer");
+    let mut w = ::mcap::Writer::new(Cursor::new(Vec::new())).expect("writer");
     let mut ids = BTreeMap::new();
     for ch in &channels {
         let s = ch.schema.as_ref().expect("schema");
@@ -352,7 +352,7 @@ fn absurd_sizes_are_rejected() {
         } else {
             data
         };
-        let header = mcap::records::MessageHeader {
+        let header = ::mcap::records::MessageHeader {
             channel_id: ids[&topic],
             sequence: info.sequence,
             log_time: info.log_time,

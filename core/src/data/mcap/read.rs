@@ -1,22 +1,18 @@
-//! Reading an [`Episode`] back from MCAP bytes, with validation (layout in [`super::mcap_schema`]).
+//! Reading an [`Episode`] back from MCAP bytes, with validation (layout in [`super::schema`]).
 
 use serde::de::DeserializeOwned;
 
-use super::base64;
-use super::episode::{Episode, Observation, Step};
-use super::image::Image;
-use super::mcap_scan::{ChannelInfo, MessageInfo, scan};
-use super::mcap_schema::{
-    ActionMsg, CHANNELS, FORMAT_VERSION, IMAGE_ENCODING, MESSAGE_ENCODING, MetaMsg, ProprioMsg, RawImageMsg,
-    SCHEMA_ENCODING, StateMsg, TOPIC_ACTION, TOPIC_AGENTVIEW, TOPIC_META, TOPIC_PROPRIO, TOPIC_STATE,
-    TOPIC_VALUE, TOPIC_WRIST, ValueMsg,
+use super::scan::{ChannelInfo, MessageInfo, scan};
+use super::schema::{
+    ActionMsg, CHANNELS, FORMAT_VERSION, IMAGE_ENCODING, MAX_IMAGE_SIDE, MESSAGE_ENCODING, MetaMsg,
+    ProprioMsg, RawImageMsg, SCHEMA_ENCODING, StateMsg, TOPIC_ACTION, TOPIC_AGENTVIEW, TOPIC_META,
+    TOPIC_PROPRIO, TOPIC_STATE, TOPIC_VALUE, TOPIC_WRIST, ValueMsg,
 };
+use crate::data::base64;
+use crate::data::episode::{Episode, Observation, Step};
+use crate::data::image::Image;
 use crate::error::{Error, Result};
 use crate::sim::SimState;
-
-/// Largest image side (pixels) written or read. A 4096x4096 RGB8 frame is 48 MiB, 64 MiB as
-/// base64, well inside [`super::MAX_RECORD_BYTES`].
-pub const MAX_IMAGE_SIDE: u32 = 4096;
 
 fn episode_err(msg: impl Into<String>) -> Error {
     Error::Episode(msg.into())

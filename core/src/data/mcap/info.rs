@@ -5,9 +5,9 @@ use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
-use super::episode::EpisodeMeta;
-use super::mcap_scan::scan;
-use super::mcap_schema::{MetaMsg, TOPIC_META};
+use super::scan::scan;
+use super::schema::{MetaMsg, TOPIC_META};
+use crate::data::episode::EpisodeMeta;
 use crate::error::Result;
 
 /// One channel of an MCAP file.

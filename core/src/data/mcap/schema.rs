@@ -1,6 +1,6 @@
 //! The ReGen episode MCAP layout: topics, schema names, JSON Schemas and message bodies.
 //!
-//! One episode is one MCAP file (DESIGN.md §3). Every channel uses message encoding `json` and
+//! One episode is one MCAP file (`docs/architecture.md` §5). Every channel uses message encoding `json` and
 //! schema encoding `jsonschema`, so Foxglove and the official `mcap` readers open it without
 //! generated code:
 //!
@@ -18,8 +18,12 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::episode::EpisodeMeta;
+use crate::data::episode::EpisodeMeta;
 use crate::sim::SimState;
+
+/// Largest image side (pixels) written or read. A 4096x4096 RGB8 frame is 48 MiB, 64 MiB as
+/// base64, well inside [`super::MAX_RECORD_BYTES`].
+pub const MAX_IMAGE_SIDE: u32 = 4096;
 
 /// Version of this layout, stored in the `/episode/meta` message.
 pub const FORMAT_VERSION: u32 = 1;

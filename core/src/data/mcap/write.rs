@@ -1,4 +1,4 @@
-//! Writing an [`Episode`] as one MCAP file (layout in [`super::mcap_schema`]).
+//! Writing an [`Episode`] as one MCAP file (layout in [`super::schema`]).
 
 use std::collections::BTreeMap;
 use std::io::{Cursor, Seek, Write};
@@ -7,28 +7,16 @@ use mcap::WriteOptions;
 use mcap::records::MessageHeader;
 use serde::Serialize;
 
-use super::base64;
-use super::episode::Episode;
-use super::image::Image;
-use super::mcap_read::MAX_IMAGE_SIDE;
-use super::mcap_schema::{
-    ActionMsg, CHANNELS, FORMAT_VERSION, IMAGE_ENCODING, MESSAGE_ENCODING, MetaMsg, ProprioMsg, RawImageMsg,
-    SCHEMA_ENCODING, StateMsg, TOPIC_ACTION, TOPIC_AGENTVIEW, TOPIC_META, TOPIC_PROPRIO, TOPIC_STATE,
-    TOPIC_VALUE, TOPIC_WRIST, Time, ValueMsg,
+use super::scan::mcap_error;
+use super::schema::{
+    ActionMsg, CHANNELS, FORMAT_VERSION, IMAGE_ENCODING, MAX_IMAGE_SIDE, MESSAGE_ENCODING, MetaMsg,
+    ProprioMsg, RawImageMsg, SCHEMA_ENCODING, StateMsg, TOPIC_ACTION, TOPIC_AGENTVIEW, TOPIC_META,
+    TOPIC_PROPRIO, TOPIC_STATE, TOPIC_VALUE, TOPIC_WRIST, Time, ValueMsg,
 };
+use crate::data::base64;
+use crate::data::episode::Episode;
+use crate::data::image::Image;
 use crate::error::{Error, Result};
-
-/// Converts an `mcap` error into ours.
-pub(crate) fn mcap_error(e: mcap::McapError) -> Error {
-    let mut msg = e.to_string();
-    let mut source = std::error::Error::source(&e);
-    while let Some(s) = source {
-        msg.push_str(": ");
-        msg.push_str(&s.to_string());
-        source = s.source();
-    }
-    Error::Mcap(msg.replace('\n', " "))
-}
 
 /// Chunk compression: lz4 on the host (`native` feature), none elsewhere (wasm).
 fn compression() -> Option<mcap::Compression> {

@@ -11,8 +11,19 @@ use std::sync::Arc;
 use mcap::records::op;
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
-use super::mcap_write::mcap_error;
 use crate::error::{Error, Result};
+
+/// Converts an `mcap` error into ours.
+pub(crate) fn mcap_error(e: mcap::McapError) -> Error {
+    let mut msg = e.to_string();
+    let mut source = std::error::Error::source(&e);
+    while let Some(s) = source {
+        msg.push_str(": ");
+        msg.push_str(&s.to_string());
+        source = s.source();
+    }
+    Error::Mcap(msg.replace('\n', " "))
+}
 
 /// Largest record (or decompressed chunk record) accepted: 256 MiB. A ReGen step message is
 /// a few hundred KiB at the usual resolutions (a base64 224x224 image), so this only rejects
