@@ -17,9 +17,7 @@ fn main() -> anyhow::Result<()> {
     let suite: Suite = args.next().unwrap_or_else(|| "goal".into()).parse()?;
     let task_id: usize = args.next().map_or(Ok(0), |s| s.parse())?;
     let trials: usize = args.next().map_or(Ok(5), |s| s.parse())?;
-    let weights = std::fs::read(format!("{stem}.safetensors"))?;
-    let config = std::fs::read_to_string(format!("{stem}.json"))?;
-    let model = CandleWam::from_bytes(&weights, &config)?;
+    let model = CandleWam::load(stem.as_ref())?;
     println!("{stem}: {} parameters, {}px, suite {}", model.num_params()?, model.resolution(), suite.name());
 
     let task = suite.task(TaskId(task_id))?;

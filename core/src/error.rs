@@ -34,7 +34,7 @@ pub enum Error {
     Render(String),
     /// An MCAP file could not be read or written.
     #[error("mcap error: {0}")]
-    Mcap(String),
+    Mcap(#[from] McapError),
     /// A file is structurally valid MCAP but not a ReGen episode.
     #[error("not a ReGen episode: {0}")]
     Episode(String),
@@ -44,15 +44,47 @@ pub enum Error {
     /// JSON (de)serialisation failed.
     #[error("json error: {0}")]
     Json(#[from] serde_json::Error),
+    /// A file could not be read.
+    #[error("cannot read {}: {source}", path.display())]
+    File {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file was read but is not what it should be (a model file of another model, a corrupt one).
+    #[error("{}: {source}", path.display())]
+    Load {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong with it.
+        #[source]
+        source: Box<Error>,
+    },
+    /// A candle (tensor) operation failed.
+    #[error("model error: {0}")]
+    Candle(#[from] candle_core::Error),
     /// An I/O error from a reader or writer supplied by the caller.
     #[error("io error: {0}")]
     Io(#[from] std::io::Error),
 }
 
-impl From<candle_core::Error> for Error {
-    fn from(e: candle_core::Error) -> Self {
-        Error::Model(e.to_string())
-    }
+/// What is wrong with an MCAP file (or what failed while writing one).
+#[derive(Debug, ThisError)]
+pub enum McapError {
+    /// The bytes do not start with the MCAP magic.
+    #[error("not an MCAP file (bad magic bytes)")]
+    NotMcap,
+    /// The input ended in the middle of a record.
+    #[error("file is truncated (ended in the middle of a record)")]
+    Truncated,
+    /// A record is malformed or inconsistent (the text says how).
+    #[error("{0}")]
+    Malformed(String),
+    /// The `mcap` crate reported an error (its message on one line; the error is the source).
+    #[error("{}", .0.to_string().replace('\n', " "))]
+    Library(#[source] mcap::McapError),
 }
 
 /// `Result` with [`Error`].

@@ -27,6 +27,6 @@ pub mod sim;
 pub mod suites;
 pub mod wam;
 
-pub use error::{Error, Result};
+pub use error::{Error, McapError, Result};
 /// The maths crate of every public type (re-exported so callers use the same version).
 pub use glam;

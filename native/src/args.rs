@@ -29,6 +29,14 @@ pub fn parse_noise(s: &str) -> Result<f32, String> {
     }
 }
 
+/// `--perturb-hold`: 1 ..= 1000 steps.
+pub fn parse_hold(s: &str) -> Result<u32, String> {
+    match s.parse::<u32>() {
+        Ok(v) if (1..=1000).contains(&v) => Ok(v),
+        _ => Err(format!("`{s}` is not a hold length (1 to 1000 steps)")),
+    }
+}
+
 /// `--exec-horizon`: 1 ..= the chunk length.
 pub fn parse_horizon(s: &str) -> Result<usize, String> {
     match s.parse::<usize>() {

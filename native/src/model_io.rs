@@ -2,7 +2,8 @@
 //!
 //! A *model* is a pair of files: `NAME.safetensors` (weights) and `NAME.json` (its
 //! [`regen_core::wam::CheckpointConfig`]). `--model` accepts either file of the pair, their common
-//! stem, or a directory holding `model.safetensors` + `model.json` (a training run's folder).
+//! stem, or a directory holding `model.safetensors` + `model.json` (a training run's folder): see
+//! [`regen_core::wam::load`].
 //! A *dataset* is a folder of episode MCAP files (searched recursively), as `regen sim demos` writes.
 
 use std::path::{Path, PathBuf};
@@ -15,20 +16,14 @@ use regen_core::wam::{CandleWam, CheckpointConfig};
 use crate::errors::BadInput;
 pub use crate::files::write_atomic;
 
-/// File stem of the model inside a run folder.
-pub const RUN_MODEL: &str = "model";
-
-/// The (weights, config) paths a `--model` argument names.
-pub fn model_paths(arg: &Path) -> (PathBuf, PathBuf) {
-    let stem = if arg.is_dir() {
-        arg.join(RUN_MODEL)
-    } else {
-        match arg.extension().and_then(|e| e.to_str()) {
-            Some("safetensors" | "json") => arg.with_extension(""),
-            _ => arg.to_path_buf(),
+/// A core loading error as a one-line [`BadInput`] that says a *model* file is at fault.
+fn bad_model_file(e: regen_core::Error) -> anyhow::Error {
+    match e {
+        regen_core::Error::File { path, source } => {
+            BadInput(format!("cannot read model file {}: {source}", path.display())).into()
         }
-    };
-    (stem.with_extension("safetensors"), stem.with_extension("json"))
+        e => BadInput(e.to_string()).into(),
+    }
 }
 
 /// The compute device `cpu` or `cuda` (`cuda[:N]`; needs a build with the `cuda` feature).
@@ -58,22 +53,12 @@ pub fn load_model(arg: &Path) -> anyhow::Result<CandleWam> {
 /// The JSON half of the model `arg` names (no weights are read): a missing or foreign file is a
 /// [`BadInput`].
 pub fn load_config(arg: &Path) -> anyhow::Result<CheckpointConfig> {
-    let (_, config) = model_paths(arg);
-    let json = std::fs::read_to_string(&config)
-        .map_err(|e| BadInput(format!("cannot read model config {}: {e}", config.display())))?;
-    serde_json::from_str(&json)
-        .map_err(|e| BadInput(format!("{}: not a WAM config: {e}", config.display())).into())
+    regen_core::wam::load_config(arg).map_err(bad_model_file)
 }
 
 /// [`load_model`] onto `device`.
 pub fn load_model_on(arg: &Path, device: &Device) -> anyhow::Result<CandleWam> {
-    let (weights, config) = model_paths(arg);
-    let bytes = std::fs::read(&weights)
-        .map_err(|e| BadInput(format!("cannot read model weights {}: {e}", weights.display())))?;
-    let json = std::fs::read_to_string(&config)
-        .map_err(|e| BadInput(format!("cannot read model config {}: {e}", config.display())))?;
-    CandleWam::from_bytes_on(&bytes, &json, device)
-        .map_err(|e| BadInput(format!("{}: {e}", weights.display())).into())
+    CandleWam::load_on(arg, device).map_err(bad_model_file)
 }
 
 /// Writes `model` as `dir/<stem>.safetensors` + `dir/<stem>.json`, each atomically.
@@ -122,18 +107,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn model_arguments_resolve_to_the_pair() {
-        let expect = (PathBuf::from("m/x.safetensors"), PathBuf::from("m/x.json"));
-        assert_eq!(model_paths(Path::new("m/x.safetensors")), expect);
-        assert_eq!(model_paths(Path::new("m/x.json")), expect);
-        assert_eq!(model_paths(Path::new("m/x")), expect);
-        let dir = tempfile::tempdir().unwrap();
-        let (w, c) = model_paths(dir.path());
-        assert_eq!(w, dir.path().join("model.safetensors"));
-        assert_eq!(c, dir.path().join("model.json"));
-    }
-
-    #[test]
     fn devices_parse() {
         assert!(matches!(parse_device("cpu"), Ok(Device::Cpu)));
         assert!(parse_device("tpu").unwrap_err().contains("unknown device"));
@@ -148,6 +121,7 @@ mod tests {
         let e = load_episodes(Path::new("/nonexistent/regen"), "goal", &[0]).unwrap_err();
         assert!(e.downcast_ref::<BadInput>().is_some(), "{e}");
         let e = load_model(Path::new("/nonexistent/regen/model")).unwrap_err();
-        assert!(e.to_string().contains("cannot read model weights"), "{e}");
+        assert!(e.downcast_ref::<BadInput>().is_some(), "{e}");
+        assert!(e.to_string().contains("cannot read model file"), "{e}");
     }
 }

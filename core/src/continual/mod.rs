@@ -20,9 +20,15 @@
 
 pub mod drift;
 pub mod ewc;
+#[cfg(not(target_arch = "wasm32"))]
+pub mod methods;
 pub mod packnet;
 pub mod plan;
+#[cfg(not(target_arch = "wasm32"))]
+pub mod plugin;
 pub mod replay;
+#[cfg(not(target_arch = "wasm32"))]
+pub mod runner;
 pub mod strategy;
 
 #[cfg(test)]
@@ -32,5 +38,11 @@ pub use drift::{Probe, action_drift, task_centroids};
 pub use ewc::{Ewc, EwcConfig};
 pub use packnet::{PackNet, PruneReport};
 pub use plan::StagePlan;
+#[cfg(not(target_arch = "wasm32"))]
+pub use plugin::{BaseOutcome, ContinualStrategy, Replay};
 pub use replay::select_real_replay;
+#[cfg(not(target_arch = "wasm32"))]
+pub use runner::{
+    ContinualConfig, ReplayRecord, StageContext, StageOutcome, TrainRecord, evaluate_stage, run_stage,
+};
 pub use strategy::Strategy;

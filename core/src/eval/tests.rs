@@ -59,11 +59,23 @@ impl Oracle {
     }
 }
 
-impl WorldActionModel for Oracle {
+impl crate::wam::Policy for Oracle {
     fn resolution(&self) -> u32 {
         RES
     }
 
+    fn act(
+        &self,
+        obs: &[Observation],
+        instructions: &[&str],
+        opts: &PredictOptions,
+        seeds: &[u64],
+    ) -> crate::Result<Vec<crate::wam::ActionChunk>> {
+        crate::wam::act_by_predicting(self, obs, instructions, opts, seeds)
+    }
+}
+
+impl WorldActionModel for Oracle {
     fn predict(&self, obs: &[Observation], instr: &[&str], _: &PredictOptions) -> Result<Vec<Prediction>> {
         Ok(obs
             .iter()
@@ -83,11 +95,23 @@ impl WorldActionModel for Oracle {
 /// Does nothing: no motion, gripper open.
 struct Zero;
 
-impl WorldActionModel for Zero {
+impl crate::wam::Policy for Zero {
     fn resolution(&self) -> u32 {
         RES
     }
 
+    fn act(
+        &self,
+        obs: &[Observation],
+        instructions: &[&str],
+        opts: &PredictOptions,
+        seeds: &[u64],
+    ) -> crate::Result<Vec<crate::wam::ActionChunk>> {
+        crate::wam::act_by_predicting(self, obs, instructions, opts, seeds)
+    }
+}
+
+impl WorldActionModel for Zero {
     fn predict(&self, obs: &[Observation], _: &[&str], _: &PredictOptions) -> Result<Vec<Prediction>> {
         Ok(obs.iter().map(|o| prediction(o, vec![Action::zero().0; CHUNK], 0.0)).collect())
     }
@@ -97,11 +121,23 @@ impl WorldActionModel for Zero {
 /// seed schedule), with a value that also does.
 struct Noisy;
 
-impl WorldActionModel for Noisy {
+impl crate::wam::Policy for Noisy {
     fn resolution(&self) -> u32 {
         RES
     }
 
+    fn act(
+        &self,
+        obs: &[Observation],
+        instructions: &[&str],
+        opts: &PredictOptions,
+        seeds: &[u64],
+    ) -> crate::Result<Vec<crate::wam::ActionChunk>> {
+        crate::wam::act_by_predicting(self, obs, instructions, opts, seeds)
+    }
+}
+
+impl WorldActionModel for Noisy {
     fn predict(&self, obs: &[Observation], _: &[&str], opts: &PredictOptions) -> Result<Vec<Prediction>> {
         Ok(obs
             .iter()
@@ -303,20 +339,46 @@ fn bad_configurations_are_rejected_before_any_work() {
     assert!(EvalConfig { split: Split::Train, first_init: 45, trials: 5, ..ok.clone() }.validate().is_ok());
 
     struct Big;
-    impl WorldActionModel for Big {
+    impl crate::wam::Policy for Big {
         fn resolution(&self) -> u32 {
             32
         }
+
+        fn act(
+            &self,
+            obs: &[Observation],
+            instructions: &[&str],
+            opts: &PredictOptions,
+            seeds: &[u64],
+        ) -> crate::Result<Vec<crate::wam::ActionChunk>> {
+            crate::wam::act_by_predicting(self, obs, instructions, opts, seeds)
+        }
+    }
+
+    impl WorldActionModel for Big {
         fn predict(&self, _: &[Observation], _: &[&str], _: &PredictOptions) -> Result<Vec<Prediction>> {
             unreachable!()
         }
     }
     assert!(matches!(eval(&ok, &Big), Error::InvalidArgument(_)));
     struct Empty;
-    impl WorldActionModel for Empty {
+    impl crate::wam::Policy for Empty {
         fn resolution(&self) -> u32 {
             RES
         }
+
+        fn act(
+            &self,
+            obs: &[Observation],
+            instructions: &[&str],
+            opts: &PredictOptions,
+            seeds: &[u64],
+        ) -> crate::Result<Vec<crate::wam::ActionChunk>> {
+            crate::wam::act_by_predicting(self, obs, instructions, opts, seeds)
+        }
+    }
+
+    impl WorldActionModel for Empty {
         fn predict(&self, obs: &[Observation], _: &[&str], _: &PredictOptions) -> Result<Vec<Prediction>> {
             Ok(obs.iter().map(|o| prediction(o, vec![], 0.0)).collect())
         }

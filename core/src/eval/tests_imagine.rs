@@ -74,11 +74,23 @@ impl Truth {
     }
 }
 
-impl WorldActionModel for Truth {
+impl crate::wam::Policy for Truth {
     fn resolution(&self) -> u32 {
         RES
     }
 
+    fn act(
+        &self,
+        obs: &[Observation],
+        instructions: &[&str],
+        opts: &PredictOptions,
+        seeds: &[u64],
+    ) -> crate::Result<Vec<crate::wam::ActionChunk>> {
+        crate::wam::act_by_predicting(self, obs, instructions, opts, seeds)
+    }
+}
+
+impl WorldActionModel for Truth {
     fn predict(&self, obs: &[Observation], instr: &[&str], _: &PredictOptions) -> Result<Vec<Prediction>> {
         Ok(obs
             .iter()
@@ -99,11 +111,23 @@ impl WorldActionModel for Truth {
 /// Predicts that nothing changes (and zero actions, value 0.5).
 struct Copy;
 
-impl WorldActionModel for Copy {
+impl crate::wam::Policy for Copy {
     fn resolution(&self) -> u32 {
         RES
     }
 
+    fn act(
+        &self,
+        obs: &[Observation],
+        instructions: &[&str],
+        opts: &PredictOptions,
+        seeds: &[u64],
+    ) -> crate::Result<Vec<crate::wam::ActionChunk>> {
+        crate::wam::act_by_predicting(self, obs, instructions, opts, seeds)
+    }
+}
+
+impl WorldActionModel for Copy {
     fn predict(&self, obs: &[Observation], _: &[&str], _: &PredictOptions) -> Result<Vec<Prediction>> {
         Ok(obs
             .iter()
@@ -174,10 +198,23 @@ fn imagine_report_json_and_errors() {
     assert_eq!(serde_json::from_value::<ImagineReport>(v).unwrap(), r);
 
     struct Big;
-    impl WorldActionModel for Big {
+    impl crate::wam::Policy for Big {
         fn resolution(&self) -> u32 {
             32
         }
+
+        fn act(
+            &self,
+            obs: &[Observation],
+            instructions: &[&str],
+            opts: &PredictOptions,
+            seeds: &[u64],
+        ) -> crate::Result<Vec<crate::wam::ActionChunk>> {
+            crate::wam::act_by_predicting(self, obs, instructions, opts, seeds)
+        }
+    }
+
+    impl WorldActionModel for Big {
         fn predict(&self, _: &[Observation], _: &[&str], _: &PredictOptions) -> Result<Vec<Prediction>> {
             unreachable!()
         }

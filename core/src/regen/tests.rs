@@ -28,11 +28,23 @@ fn seed_value(seed: u64) -> f32 {
     (mix(seed) % 1000) as f32 / 999.0
 }
 
-impl WorldActionModel for Counter {
+impl crate::wam::Policy for Counter {
     fn resolution(&self) -> u32 {
         RES
     }
 
+    fn act(
+        &self,
+        obs: &[Observation],
+        instructions: &[&str],
+        opts: &PredictOptions,
+        seeds: &[u64],
+    ) -> crate::Result<Vec<crate::wam::ActionChunk>> {
+        crate::wam::act_by_predicting(self, obs, instructions, opts, seeds)
+    }
+}
+
+impl WorldActionModel for Counter {
     fn predict(&self, _: &[Observation], _: &[&str], _: &PredictOptions) -> Result<Vec<Prediction>> {
         unreachable!("generation must use predict_rows")
     }

@@ -21,11 +21,23 @@ struct Oracle {
     actions: Vec<[f32; 7]>,
 }
 
-impl WorldActionModel for Oracle {
+impl crate::wam::Policy for Oracle {
     fn resolution(&self) -> u32 {
         RES
     }
 
+    fn act(
+        &self,
+        obs: &[Observation],
+        instructions: &[&str],
+        opts: &PredictOptions,
+        seeds: &[u64],
+    ) -> crate::Result<Vec<crate::wam::ActionChunk>> {
+        crate::wam::act_by_predicting(self, obs, instructions, opts, seeds)
+    }
+}
+
+impl WorldActionModel for Oracle {
     fn predict(&self, obs: &[Observation], _: &[&str], _: &PredictOptions) -> Result<Vec<Prediction>> {
         let n = self.obs.len();
         Ok(obs

@@ -2,8 +2,12 @@
 //! every step, then render only successful runs, many frames per renderer call.
 
 use crate::data::{Episode, EpisodeMeta, Image, Observation, Source, Step};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
 use crate::error::Result;
 use crate::render::{Renderer, View};
+use crate::rng::{gaussian, splitmix64};
 use crate::sim::{SimState, World};
 
 use super::{InitState, Task};
@@ -21,19 +25,70 @@ pub struct ExpertRun {
     pub success: bool,
 }
 
+/// DART-style perturbation of an expert run (Laskey et al., 2017): every `hold` steps a fresh random
+/// offset is drawn (with probability 1/2, otherwise zero) and added to the *executed* translation and
+/// rotation commands, while the *recorded* action stays the expert's own. The state drifts off the
+/// nominal path and the labels show how the expert steers back: recovery data that plain
+/// demonstrations lack. The gripper command is never perturbed.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Perturbation {
+    /// Standard deviation of the translation offset, in action units (1 = [`crate::sim::POS_SCALE`]
+    /// metres per step); rotation gets a third of it. 0 disables the perturbation.
+    pub scale: f32,
+    /// Steps each offset is held (at least 1).
+    pub hold: u32,
+}
+
+impl Perturbation {
+    /// No perturbation: executed = recorded.
+    pub const NONE: Perturbation = Perturbation { scale: 0.0, hold: 1 };
+
+    fn active(&self) -> bool {
+        self.scale > 0.0
+    }
+}
+
 /// Runs the task's scripted expert from `init` for at most `max_steps` steps, stopping when the goal
 /// holds. `noise` scales the expert's randomness (0 = deterministic); `seed` seeds it.
 pub fn run_expert(task: &Task, init: InitState, max_steps: u32, noise: f32, seed: u64) -> ExpertRun {
+    run_expert_perturbed(task, init, max_steps, noise, seed, Perturbation::NONE)
+}
+
+/// [`run_expert`] with the executed actions perturbed as `perturb` says (seeded by `seed` too); the
+/// recorded actions are the expert's unperturbed commands.
+pub fn run_expert_perturbed(
+    task: &Task,
+    init: InitState,
+    max_steps: u32,
+    noise: f32,
+    seed: u64,
+    perturb: Perturbation,
+) -> ExpertRun {
     let mut world = task.build_world(init);
     let mut expert = task.expert(&world, seed, noise);
+    let mut rng = ChaCha8Rng::seed_from_u64(splitmix64(seed ^ 0xDA27_0000_0000_0001));
+    let mut offset = [0.0f32; 6];
     let mut states = Vec::new();
     let mut actions = Vec::new();
     let mut success = false;
-    for _ in 0..max_steps {
+    for step in 0..max_steps {
         let action = expert.act(&world);
         states.push(world.state());
         actions.push(action.0);
-        world.step(&action);
+        let mut executed = action;
+        if perturb.active() {
+            if step % perturb.hold.max(1) == 0 {
+                let on = rng.random_bool(0.5);
+                let g = gaussian(&mut rng, 6, perturb.scale);
+                for (i, o) in offset.iter_mut().enumerate() {
+                    *o = if on { g[i] * if i < 3 { 1.0 } else { 1.0 / 3.0 } } else { 0.0 };
+                }
+            }
+            for (a, o) in executed.0.iter_mut().zip(offset) {
+                *a += o;
+            }
+        }
+        world.step(&executed);
         if task.success(&world) {
             success = true;
             break;

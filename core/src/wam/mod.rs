@@ -10,10 +10,13 @@ pub mod config;
 pub mod dit;
 pub mod ema;
 pub mod fused;
+#[cfg(feature = "native")]
+pub mod load;
 pub mod lora;
 pub mod model;
 pub mod ops;
 pub mod optim;
+pub mod policy;
 pub mod samples;
 pub mod scenes;
 #[cfg(test)]
@@ -29,8 +32,11 @@ pub mod value;
 pub use checkpoint::CheckpointConfig;
 pub use config::{FutureTarget, LossWeights, TimeSampling, TrainConfig, WamConfig};
 pub use ema::{Ema, EmaConfig};
+#[cfg(feature = "native")]
+pub use load::{RUN_MODEL, load_config, model_files};
 pub use lora::LoraConfig;
 pub use model::{CandleWam, FlowBatch, LossParts, TrainHook, Trainer};
+pub use policy::{ActionChunk, Policy, act_by_predicting};
 pub use samples::{Batch, BatchSampler, SampleSet};
 
 use serde::{Deserialize, Serialize};
@@ -75,10 +81,7 @@ pub struct Prediction {
 
 /// A policy that also imagines the future: from (cameras, proprio, instruction) it predicts an action
 /// chunk, the observation a chunk ahead and a value.
-pub trait WorldActionModel {
-    /// Square image side the model expects.
-    fn resolution(&self) -> u32;
-
+pub trait WorldActionModel: Policy {
     /// Batched prediction: one [`Prediction`] per (observation, instruction) pair.
     fn predict(
         &self,

@@ -25,7 +25,7 @@ use super::optim::{AdamW, AdamWParams};
 use super::samples::{Batch, SampleSet};
 use super::text::TextEncoder;
 use super::tokenizer::{ImageTokenizer, images_to_tensor, tensor_to_images};
-use super::{ACTION_DIM, PROPRIO_DIM, PredictOptions, Prediction, WorldActionModel};
+use super::{ACTION_DIM, ActionChunk, PROPRIO_DIM, Policy, PredictOptions, Prediction, WorldActionModel};
 use crate::data::{Episode, NormStats, Observation};
 use crate::error::{Error, Result};
 use crate::rng::gaussian;
@@ -479,11 +479,23 @@ pub struct FlowBatch {
     pub t: Tensor,
 }
 
-impl WorldActionModel for CandleWam {
+impl Policy for CandleWam {
     fn resolution(&self) -> u32 {
-        self.config.resolution() as u32
+        CandleWam::resolution(self)
     }
 
+    fn act(
+        &self,
+        obs: &[Observation],
+        instructions: &[&str],
+        opts: &PredictOptions,
+        seeds: &[u64],
+    ) -> Result<Vec<ActionChunk>> {
+        super::act_by_predicting(self, obs, instructions, opts, seeds)
+    }
+}
+
+impl WorldActionModel for CandleWam {
     /// Predictions with `opts.steps` Euler steps (0 = the config's `flow_steps`).
     fn predict(
         &self,
@@ -515,6 +527,11 @@ impl WorldActionModel for CandleWam {
 }
 
 impl CandleWam {
+    /// Square image side the model expects (as [`Policy::resolution`], without the import).
+    pub fn resolution(&self) -> u32 {
+        self.config.resolution() as u32
+    }
+
     fn predict_batch(
         &self,
         obs: &[Observation],

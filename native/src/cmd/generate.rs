@@ -22,7 +22,7 @@ use regen_core::regen::{
 };
 use regen_core::render::Renderer;
 use regen_core::suites::{Suite, TRAIN_INITS};
-use regen_core::wam::{PredictOptions, WorldActionModel};
+use regen_core::wam::PredictOptions;
 use serde::Serialize;
 
 use crate::args::{TaskList, parse_noise, parse_positive, parse_suite};

@@ -477,7 +477,7 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
         CameraKind::Pipe | CameraKind::Blank => None,
     };
     let model = crate::model_io::load_model(&a.model)?;
-    let res = regen_core::wam::WorldActionModel::resolution(&model);
+    let res = regen_core::wam::Policy::resolution(&model);
     let mut sim_cameras = match &world {
         Some((_, w)) => Some(SimCameras::new(w.clone(), res)?),
         None => None,

@@ -1,4 +1,4 @@
-//! The policy loop (`docs/architecture.md` §8): a [`WorldActionModel`] drives an xArm7 controller through our
+//! The policy loop (`docs/architecture.md` §8): a [`Policy`] drives an xArm7 controller through our
 //! [`XarmClient`] at the control rate (15 Hz), with the [`Safety`] layer on every command and a
 //! watchdog that holds or stops the arm.
 //!
@@ -49,7 +49,7 @@ use regen_core::eval::trial_seed;
 use regen_core::glam::Vec3;
 use regen_core::sim::action::{POS_SCALE, ROT_SCALE};
 use regen_core::sim::hand::gap_of_units;
-use regen_core::wam::{PredictOptions, WorldActionModel};
+use regen_core::wam::{Policy, PredictOptions};
 use serde::Serialize;
 
 use super::client::{ArmStatus, XarmClient};
@@ -344,7 +344,7 @@ pub fn prepare(client: &XarmClient, cfg: &BridgeConfig) -> anyhow::Result<()> {
 /// logging, or to step a local scene); see [`TickFlow`] for its answer.
 pub fn run(
     client: &XarmClient,
-    model: &dyn WorldActionModel,
+    model: &dyn Policy,
     cameras: &mut dyn CameraSource,
     task: &str,
     cfg: &BridgeConfig,
@@ -437,7 +437,7 @@ pub fn run(
         if chunk.is_empty() {
             let t0 = Instant::now();
             let seed = trial_seed(cfg.seed, cfg.task_id, cfg.init, executed_ticks);
-            let out = model.predict_rows(std::slice::from_ref(&obs), &[task], &opts, &[seed]);
+            let out = model.act(std::slice::from_ref(&obs), &[task], &opts, &[seed]);
             let ms = t0.elapsed().as_secs_f64() * 1e3;
             stats.model.push(ms);
             report.model_calls += 1;

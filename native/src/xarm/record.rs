@@ -18,13 +18,13 @@ use regen_core::data::{Episode, EpisodeMeta, Observation, Source, Step};
 use regen_core::sim::Action;
 use regen_core::sim::world::World;
 use regen_core::suites::{Expert, Task};
-use regen_core::wam::{PredictOptions, Prediction, WorldActionModel};
+use regen_core::wam::{ActionChunk, Policy, PredictOptions};
 
 use super::bridge::{self, BridgeConfig, BridgeReport, CameraSource, TickFlow};
 use super::camera::follow;
 use super::client::XarmClient;
 
-/// The scripted expert behind the [`WorldActionModel`] interface: one action per call (so the
+/// The scripted expert as a [`Policy`]: one action per call (so the
 /// bridge re-plans every tick), planned on the shared local world.
 pub struct ExpertPolicy {
     world: Rc<RefCell<World>>,
@@ -52,28 +52,26 @@ impl ExpertPolicy {
     }
 }
 
-impl WorldActionModel for ExpertPolicy {
+impl Policy for ExpertPolicy {
     fn resolution(&self) -> u32 {
         self.resolution
     }
 
-    fn predict(
+    fn act(
         &self,
         obs: &[Observation],
         _instructions: &[&str],
         _opts: &PredictOptions,
-    ) -> regen_core::Result<Vec<Prediction>> {
+        _seeds: &[u64],
+    ) -> regen_core::Result<Vec<ActionChunk>> {
         let world = self.world.borrow();
         let mut expert = self.expert.borrow_mut();
-        Ok(obs
-            .iter()
-            .map(|o| Prediction { actions: vec![expert.act(&world).0], future: o.clone(), value: 0.0 })
-            .collect())
+        Ok(obs.iter().map(|_| ActionChunk { actions: vec![expert.act(&world).0], value: None }).collect())
     }
 }
 
 /// Who drives the arm while recording.
-pub trait Demonstrator: WorldActionModel {
+pub trait Demonstrator: Policy {
     /// `Some(success as the demonstrator sees it)` once it is done; the episode then ends.
     fn finished(&self) -> Option<bool>;
 }

@@ -23,7 +23,7 @@ use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
 
 use regen_core::data::Observation;
-use regen_core::wam::{PredictOptions, Prediction, WorldActionModel};
+use regen_core::wam::{ActionChunk, Policy, PredictOptions};
 
 /// What the keys asked for since the last tick.
 #[derive(Debug)]
@@ -34,7 +34,7 @@ struct Keys {
     finished: Option<bool>,
 }
 
-/// Keyboard teleoperation as a [`WorldActionModel`] (one action per call).
+/// Keyboard teleoperation as a [`Policy`] (one action per call).
 pub struct KeyboardTeleop {
     keys: Arc<Mutex<Keys>>,
     resolution: u32,
@@ -134,20 +134,18 @@ impl Drop for KeyboardTeleop {
     }
 }
 
-impl WorldActionModel for KeyboardTeleop {
+impl Policy for KeyboardTeleop {
     fn resolution(&self) -> u32 {
         self.resolution
     }
 
-    fn predict(
+    fn act(
         &self,
         obs: &[Observation],
         _instructions: &[&str],
         _opts: &PredictOptions,
-    ) -> regen_core::Result<Vec<Prediction>> {
-        Ok(obs
-            .iter()
-            .map(|o| Prediction { actions: vec![self.next_action()], future: o.clone(), value: 0.0 })
-            .collect())
+        _seeds: &[u64],
+    ) -> regen_core::Result<Vec<ActionChunk>> {
+        Ok(obs.iter().map(|_| ActionChunk { actions: vec![self.next_action()], value: None }).collect())
     }
 }

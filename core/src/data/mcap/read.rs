@@ -245,7 +245,7 @@ pub fn read_episode(bytes: &[u8]) -> Result<Episode> {
         let channel = channels
             .iter()
             .find(|ch| ch.id == id)
-            .ok_or_else(|| Error::Mcap(format!("message on undeclared channel {id}")))?;
+            .ok_or_else(|| super::scan::malformed(format!("message on undeclared channel {id}")))?;
         c.on_message(channel, info, &data)?;
     }
     let meta = c.meta.ok_or_else(|| episode_err(format!("{TOPIC_META} has no message")))?;

@@ -11,18 +11,16 @@ use std::sync::Arc;
 use mcap::records::op;
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 
-use crate::error::{Error, Result};
+use crate::error::{Error, McapError, Result};
 
-/// Converts an `mcap` error into ours.
+/// Converts an `mcap` error into ours (kept as the source).
 pub(crate) fn mcap_error(e: mcap::McapError) -> Error {
-    let mut msg = e.to_string();
-    let mut source = std::error::Error::source(&e);
-    while let Some(s) = source {
-        msg.push_str(": ");
-        msg.push_str(&s.to_string());
-        source = s.source();
-    }
-    Error::Mcap(msg.replace('\n', " "))
+    Error::Mcap(McapError::Library(e))
+}
+
+/// A malformed-record error.
+pub(crate) fn malformed(msg: String) -> Error {
+    Error::Mcap(McapError::Malformed(msg))
 }
 
 /// Largest record (or decompressed chunk record) accepted: 256 MiB. A ReGen step message is
@@ -63,7 +61,7 @@ struct Body<'a> {
 impl<'a> Body<'a> {
     fn take(&mut self, n: usize) -> Result<&'a [u8]> {
         if n > self.buf.len() {
-            return Err(Error::Mcap(format!("{} record is truncated", self.what)));
+            return Err(malformed(format!("{} record is truncated", self.what)));
         }
         let (head, rest) = self.buf.split_at(n);
         self.buf = rest;
@@ -91,7 +89,7 @@ impl<'a> Body<'a> {
         let what = self.what;
         let raw = self.bytes32()?;
         String::from_utf8(raw.to_vec())
-            .map_err(|_| Error::Mcap(format!("{what} record has a non-UTF-8 string")))
+            .map_err(|_| malformed(format!("{what} record has a non-UTF-8 string")))
     }
 }
 
@@ -112,12 +110,12 @@ impl Registry {
         let encoding = b.string()?;
         let data = b.bytes32()?.to_vec();
         if id == 0 {
-            return Err(Error::Mcap("schema record with id 0".into()));
+            return Err(malformed("schema record with id 0".into()));
         }
         let schema = SchemaInfo { name, encoding, data };
         match self.schemas.get(&id) {
             Some(old) if **old != schema => {
-                Err(Error::Mcap(format!("schema {id} (`{}`) is declared twice, differently", schema.name)))
+                Err(malformed(format!("schema {id} (`{}`) is declared twice, differently", schema.name)))
             }
             Some(_) => Ok(()),
             None => {
@@ -135,16 +133,17 @@ impl Registry {
         let message_encoding = b.string()?;
         // Metadata (a byte-length-prefixed string map) is not needed; just check it fits.
         b.bytes32()?;
-        let schema = match schema_id {
-            0 => None,
-            sid => Some(self.schemas.get(&sid).cloned().ok_or_else(|| {
-                Error::Mcap(format!("channel `{topic}` refers to undeclared schema {sid}"))
-            })?),
-        };
+        let schema =
+            match schema_id {
+                0 => None,
+                sid => Some(self.schemas.get(&sid).cloned().ok_or_else(|| {
+                    malformed(format!("channel `{topic}` refers to undeclared schema {sid}"))
+                })?),
+            };
         let channel = ChannelInfo { id, topic, message_encoding, schema };
         match self.channels.get(&id) {
             Some(old) if **old != channel => {
-                Err(Error::Mcap(format!("channel {id} (`{}`) is declared twice, differently", channel.topic)))
+                Err(malformed(format!("channel {id} (`{}`) is declared twice, differently", channel.topic)))
             }
             Some(_) => Ok(()),
             None => {
@@ -163,7 +162,7 @@ pub(crate) fn scan(
     mut on_message: impl FnMut(&ChannelInfo, MessageInfo, &[u8]) -> Result<()>,
 ) -> Result<Vec<Arc<ChannelInfo>>> {
     if !bytes.starts_with(mcap::MAGIC) {
-        return Err(Error::Mcap("not an MCAP file (bad magic bytes)".into()));
+        return Err(Error::Mcap(McapError::NotMcap));
     }
     let options = LinearReaderOptions::default()
         .with_validate_chunk_crcs(true)
@@ -195,7 +194,7 @@ pub(crate) fn scan(
                     let channel = registry
                         .channels
                         .get(&channel_id)
-                        .ok_or_else(|| Error::Mcap(format!("message on undeclared channel {channel_id}")))?;
+                        .ok_or_else(|| malformed(format!("message on undeclared channel {channel_id}")))?;
                     on_message(channel, MessageInfo { sequence, log_time }, b.buf)?;
                 }
                 _ => {}
@@ -209,7 +208,7 @@ pub(crate) fn scan(
 fn describe_error(e: mcap::McapError, at_end: bool) -> Error {
     match e {
         mcap::McapError::UnexpectedEof | mcap::McapError::UnexpectedEoc if at_end => {
-            Error::Mcap("file is truncated (ended in the middle of a record)".into())
+            Error::Mcap(McapError::Truncated)
         }
         other => mcap_error(other),
     }

@@ -75,9 +75,9 @@ fn bytes_with(ep: &Episode, compression: Option<::mcap::Compression>) -> Vec<u8>
 }
 
 fn compressions() -> Vec<Option<::mcap::Compression>> {
-    #[cfg(feature = "native")]
+    #[cfg(not(target_arch = "wasm32"))]
     return vec![None, Some(::mcap::Compression::Lz4)];
-    #[cfg(not(feature = "native"))]
+    #[cfg(target_arch = "wasm32")]
     return vec![None];
 }
 

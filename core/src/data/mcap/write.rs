@@ -18,13 +18,13 @@ use crate::data::episode::Episode;
 use crate::data::image::Image;
 use crate::error::{Error, Result};
 
-/// Chunk compression: lz4 on the host (`native` feature), none elsewhere (wasm).
+/// Chunk compression: lz4 on hosts, none on wasm32 (lz4 is C code).
 fn compression() -> Option<mcap::Compression> {
-    #[cfg(feature = "native")]
+    #[cfg(not(target_arch = "wasm32"))]
     {
         Some(mcap::Compression::Lz4)
     }
-    #[cfg(not(feature = "native"))]
+    #[cfg(target_arch = "wasm32")]
     {
         None
     }
@@ -117,8 +117,9 @@ pub(crate) fn write_episode_with<W: Write + Seek>(
         }
     }
     let mut put = |topic: &str, index: usize, log_time: u64, msg: &dyn ErasedJson| -> Result<()> {
-        let channel_id =
-            *ids.get(topic).ok_or_else(|| Error::Mcap(format!("internal: no channel for {topic}")))?;
+        let channel_id = *ids
+            .get(topic)
+            .ok_or_else(|| super::scan::malformed(format!("internal: no channel for {topic}")))?;
         let header = MessageHeader { channel_id, sequence: index as u32, log_time, publish_time: log_time };
         writer.write_to_known_channel(&header, &msg.to_json()?).map_err(mcap_error)
     };

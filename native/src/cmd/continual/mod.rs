@@ -30,10 +30,10 @@ use regen_core::data::Episode;
 use regen_core::eval::{EvalReport, evaluate_blocking};
 use regen_core::render::Renderer;
 use regen_core::suites::Suite;
-use regen_core::wam::{LoraConfig, WorldActionModel};
+use regen_core::wam::LoraConfig;
 
 use self::protocol::{Protocol, generate_config, preset};
-use self::stage::{Shared, StageRecord, eval_config, read_record, run_method};
+use self::stage::{Shared, StageRecord, read_record, run_method};
 use crate::args::{parse_positive, parse_suite};
 use crate::errors::BadInput;
 use crate::model_io::{load_config, load_episodes, load_model, write_atomic};
@@ -266,7 +266,7 @@ fn prepare(a: &ContinualArgs, p: &Protocol, ui: &Ui) -> anyhow::Result<(Vec<Epis
         let model = load_model(&p.base_model)?;
         let mut renderer =
             pollster::block_on(Renderer::new(model.resolution())).context("cannot start the renderer")?;
-        let cfg = eval_config(p, p.plan.stages[0].clone(), 1);
+        let cfg = p.config().eval_config(p.plan.stages[0].clone(), 1);
         let pb = ui.progress((cfg.tasks.len() * cfg.trials) as u64, "base eval");
         let report = evaluate_blocking(&model, &mut renderer, &cfg, &mut |prog| {
             pb.set_position(prog.done as u64);

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use regen_core::continual::{EwcConfig, StagePlan, Strategy};
+use regen_core::continual::{ContinualConfig, EwcConfig, StagePlan, Strategy};
 use regen_core::regen::GenerateConfig;
 use regen_core::suites::Suite;
 use regen_core::wam::{LoraConfig, PredictOptions};
@@ -59,6 +59,32 @@ pub struct Protocol {
     pub packnet_retrain: usize,
     /// Base seed (data order, flow noise, evaluation, generation).
     pub seed: u64,
+}
+
+impl Protocol {
+    /// The settings the library's stage runner needs.
+    pub fn config(&self) -> ContinualConfig {
+        ContinualConfig {
+            suite: self.suite,
+            plan: self.plan.clone(),
+            trials: self.trials,
+            eval_batch: self.eval_batch,
+            step_budget: self.step_budget,
+            exec_horizon: self.exec_horizon,
+            iters: self.iters,
+            batch: self.batch,
+            lr: self.lr,
+            lora_lr: self.lora_lr,
+            aug_copies: self.aug_copies,
+            replays: self.replays,
+            generate: self.generate,
+            ewc: self.ewc,
+            lora: self.lora,
+            packnet_prune: self.packnet_prune,
+            packnet_retrain: self.packnet_retrain,
+            seed: self.seed,
+        }
+    }
 }
 
 fn whole_chunk() -> usize {

@@ -16,12 +16,14 @@ use anyhow::Context;
 use clap::Args;
 use regen_core::data::{Episode, StatsAccumulator, read_episode};
 use regen_core::rng::splitmix64;
-use regen_core::suites::{Split, Suite, Task, TaskId};
+use regen_core::suites::{Perturbation, Split, Suite, Task, TaskId};
 use serde::{Deserialize, Serialize};
 
 use super::pool::{Job, Pool};
 use super::record::Recorder;
-use crate::args::{TaskList, parse_episodes, parse_noise, parse_positive, parse_res, parse_suite};
+use crate::args::{
+    TaskList, parse_episodes, parse_hold, parse_noise, parse_positive, parse_res, parse_suite,
+};
 use crate::files::{ensure_writable_dir, write_atomic};
 use crate::ui::Ui;
 
@@ -50,6 +52,13 @@ pub struct DemosArgs {
     /// Expert noise scale (0 = deterministic, 1 = default).
     #[arg(long, default_value_t = 1.0, value_parser = parse_noise)]
     noise: f32,
+    /// DART perturbation: standard deviation of an offset added to the executed translation command
+    /// (action units; rotation gets a third), while the expert's own command is recorded. 0 = off.
+    #[arg(long, default_value_t = 0.0, value_parser = parse_noise)]
+    perturb: f32,
+    /// Steps each DART offset is held.
+    #[arg(long, default_value_t = 4, value_parser = parse_hold)]
+    perturb_hold: u32,
     /// Physics worker threads (default: CPU cores - 1, at least 1; rendering runs on the main thread).
     #[arg(long, value_parser = parse_positive)]
     threads: Option<usize>,
@@ -88,6 +97,12 @@ pub struct DemosSummary {
     pub seed: u64,
     /// Expert noise scale.
     pub noise: f32,
+    /// DART perturbation scale (0 = off; absent in summaries written before it existed).
+    #[serde(default)]
+    pub perturb: f32,
+    /// Steps each DART offset is held.
+    #[serde(default)]
+    pub perturb_hold: u32,
     /// One entry per task, in the order requested.
     pub tasks: Vec<TaskSummary>,
 }
@@ -147,7 +162,8 @@ pub fn run(a: DemosArgs, ui: &Ui) -> anyhow::Result<()> {
                     let seed = expert_seed(a.seed, t.id, i);
                     let max_steps = a.suite.step_budget();
                     slots.push(Slot::Run(jobs.len()));
-                    jobs.push(Job { task: t.clone(), init, max_steps, noise: a.noise, seed });
+                    let perturb = Perturbation { scale: a.perturb, hold: a.perturb_hold };
+                    jobs.push(Job { task: t.clone(), init, max_steps, noise: a.noise, seed, perturb });
                 }
             }
         }
@@ -163,6 +179,8 @@ pub fn run(a: DemosArgs, ui: &Ui) -> anyhow::Result<()> {
         episodes: a.episodes,
         seed: a.seed,
         noise: a.noise,
+        perturb: a.perturb,
+        perturb_hold: a.perturb_hold,
         tasks: Vec::new(),
     };
     let pb = ui.progress((tasks.len() * a.episodes) as u64, "demos");
@@ -277,6 +295,8 @@ pub fn record_train_demos(
         res,
         seed,
         noise: 1.0,
+        perturb: 0.0,
+        perturb_hold: 4,
         threads: None,
         out: out.to_path_buf(),
     };

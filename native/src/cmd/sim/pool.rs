@@ -23,11 +23,20 @@ pub struct Job {
     pub noise: f32,
     /// Expert seed.
     pub seed: u64,
+    /// Perturbation of the executed actions (DART).
+    pub perturb: regen_core::suites::Perturbation,
 }
 
 impl Job {
     fn run(&self) -> ExpertRun {
-        regen_core::suites::run_expert(&self.task, self.init, self.max_steps, self.noise, self.seed)
+        regen_core::suites::run_expert_perturbed(
+            &self.task,
+            self.init,
+            self.max_steps,
+            self.noise,
+            self.seed,
+            self.perturb,
+        )
     }
 }
 

@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use regen_core::data::Observation;
-use regen_core::wam::{CHUNK, PredictOptions, Prediction, WorldActionModel};
+use regen_core::wam::{ActionChunk, CHUNK, Policy, PredictOptions};
 
 use crate::xarm::bridge::{
     self, BlankCameras, BridgeConfig, BridgeReport, CameraSource, ServoTarget, StopReason, TickFlow,
@@ -38,23 +38,21 @@ impl StubModel {
     }
 }
 
-impl WorldActionModel for StubModel {
+impl Policy for StubModel {
     fn resolution(&self) -> u32 {
         16
     }
 
-    fn predict(
+    fn act(
         &self,
         obs: &[Observation],
         _instructions: &[&str],
         _opts: &PredictOptions,
-    ) -> regen_core::Result<Vec<Prediction>> {
+        _seeds: &[u64],
+    ) -> regen_core::Result<Vec<ActionChunk>> {
         self.calls.fetch_add(1, Ordering::Relaxed);
         std::thread::sleep(self.delay);
-        Ok(obs
-            .iter()
-            .map(|o| Prediction { actions: vec![self.action; CHUNK], future: o.clone(), value: 0.0 })
-            .collect())
+        Ok(obs.iter().map(|_| ActionChunk { actions: vec![self.action; CHUNK], value: None }).collect())
     }
 }
 

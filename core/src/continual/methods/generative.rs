@@ -1,0 +1,52 @@
+//! Recurrent generative replay: the previous stage's model imagines the previous tasks, seeded by
+//! the new task's real frames (ReGen) or by the previous tasks' rendered initial scenes
+//! (ReGen-dagger); the imagined actions are also re-executed in the simulator (grounding) to
+//! measure how real the replay is.
+
+use super::super::Strategy;
+use super::super::plugin::{ContinualStrategy, Replay};
+use super::super::runner::StageContext;
+use crate::error::Result;
+use crate::regen::{Seed, SeedPolicy, dagger_seeds_blocking, generate, ground_blocking, plan_chains};
+use crate::wam::CandleWam;
+
+/// ReGen (`dagger: false`) or ReGen-dagger (`dagger: true`).
+pub struct GenerativeReplay {
+    /// Seed from the previous tasks' own initial scenes instead of the new task's demonstrations.
+    pub dagger: bool,
+}
+
+impl ContinualStrategy for GenerativeReplay {
+    fn kind(&self) -> Strategy {
+        if self.dagger { Strategy::RegenDagger } else { Strategy::Regen }
+    }
+
+    fn replay(&mut self, model: &CandleWam, ctx: &mut StageContext<'_>) -> Result<Replay> {
+        let c = ctx.config;
+        let previous = ctx.previous();
+        let (seeds, policy) = if self.dagger {
+            let mut seeds = Vec::new();
+            let indices: Vec<usize> = (0..c.replays).collect();
+            for &t in &previous {
+                seeds.extend(dagger_seeds_blocking(c.suite, t, &indices, ctx.renderer)?);
+            }
+            (seeds, SeedPolicy::OwnTask)
+        } else {
+            let introduced = ctx.introduced().to_vec();
+            let seeds =
+                ctx.demos_of(&introduced).into_iter().map(Seed::from_episode).collect::<Result<Vec<_>>>()?;
+            (seeds, SeedPolicy::Shared)
+        };
+        let chains = plan_chains(c.suite, &previous, c.replays, &seeds, policy)?;
+        let name = self.kind();
+        (ctx.log)(&format!("{name} stage {}: generating {} pseudo-trajectories", ctx.stage, chains.len()));
+        let mut gen_cfg = c.generate;
+        gen_cfg.predict.seed = c.seed.wrapping_add(ctx.stage as u64);
+        let trajectories = generate(model, &gen_cfg, &seeds, &chains, &mut |_| {})?;
+        let successes = trajectories.iter().filter(|t| t.stopped_by_value).count();
+        (ctx.log)(&format!("{name} stage {}: grounding", ctx.stage));
+        let grounded = ground_blocking(c.suite, &trajectories, ctx.renderer, &mut |_, _| {})?;
+        let episodes = trajectories.iter().map(|t| t.to_episode(c.suite, ctx.stage as u32)).collect();
+        Ok(Replay { episodes, successes, trajectories, grounded: Some(grounded) })
+    }
+}
