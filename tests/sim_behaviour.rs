@@ -5,7 +5,7 @@ use regen::glam::{Quat, Vec3};
 use regen::render::Camera;
 use regen::sim::{Action, Body, BodyKind, Part, Pose, Shape, World, WorldSpec, kinematics};
 use regen::suites::assets;
-use regen::suites::{Place, Predicate, Split, Suite, TaskId, run_expert};
+use regen::suites::{Perturbation, Place, Predicate, Split, Suite, TaskId, run_expert, run_expert_perturbed};
 
 const TABLE_Z: f32 = 0.9;
 
@@ -235,4 +235,30 @@ fn bad_suites_tasks_and_inits_are_errors() {
     assert!(Suite::Kitchen.task(TaskId(3)).is_err());
     assert!(Suite::Goal.init_state(TaskId(0), Split::Train, 50).is_err());
     assert!(Suite::Goal.init_state(TaskId(0), Split::Test, 5000).is_ok());
+}
+
+#[test]
+fn dart_perturbation_moves_the_state_but_records_the_experts_commands() {
+    let suite = Suite::Spatial;
+    let t = suite.task(TaskId(2)).unwrap();
+    let init = suite.init_state(TaskId(2), Split::Train, 0).unwrap();
+    let plain = run_expert(&t, init, 300, 1.0, 5);
+    assert_eq!(run_expert_perturbed(&t, init, 300, 1.0, 5, Perturbation::NONE).actions, plain.actions);
+    let p = Perturbation { scale: 0.1, hold: 4 };
+    let a = run_expert_perturbed(&t, init, 300, 1.0, 5, p);
+    assert_eq!(a.actions, run_expert_perturbed(&t, init, 300, 1.0, 5, p).actions, "seeded");
+    assert!(a.success, "the expert recovers from small perturbations");
+    assert_ne!(a.states, plain.states, "the executed actions were perturbed");
+    // Every recorded action is the expert's command for the recorded state: replaying the recorded
+    // actions without the perturbation therefore does NOT reproduce the perturbed states.
+    let (mut w, mut probe) = (t.build_world(init), t.build_world(init));
+    let mut drift = 0f32;
+    for (s, act) in a.states.iter().zip(&a.actions) {
+        probe.set_state(s);
+        drift = drift.max((w.tcp_pose().pos - probe.tcp_pose().pos).length());
+        w.step(&Action(*act));
+    }
+    assert!(drift > 0.005, "perturbed states drift from the recorded commands' path ({drift} m)");
+    // The gripper command is never perturbed: it stays a clean +-1.
+    assert!(a.actions.iter().all(|x| x[6].abs() == 1.0));
 }

@@ -33,6 +33,8 @@ pub mod strategy;
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_runner;
 
 pub use drift::{Probe, action_drift, task_centroids};
 pub use ewc::{Ewc, EwcConfig};
