@@ -12,7 +12,6 @@ mod model_io;
 mod png_out;
 mod report;
 mod ui;
-mod xarm;
 
 use clap::Parser;
 

@@ -12,9 +12,9 @@ use serde::Serialize;
 use crate::errors::BadInput;
 use crate::files::write_atomic;
 use crate::ui::Ui;
-use crate::xarm::client::{ArmStatus, ClientConfig, XarmClient};
-use crate::xarm::codec::report::ReportKind;
-use crate::xarm::controller::{ControllerConfig, SimController};
+use regen_xarm::client::{ArmStatus, ClientConfig, XarmClient};
+use regen_xarm::codec::report::ReportKind;
+use regen_xarm::controller::{ControllerConfig, SimController};
 
 /// `regen xarm` subcommands.
 #[derive(Debug, Subcommand)]
@@ -397,8 +397,8 @@ struct RunSummary {
     /// Every moving tick: the model's action and the executed one (with `--cameras sim`, the one
     /// the local scene applied), to compare a run with `regen eval --save-rollouts` step by step.
     ticks: Vec<TickTrace>,
-    report: crate::xarm::bridge::BridgeReport,
-    config: crate::xarm::bridge::BridgeConfig,
+    report: regen_xarm::bridge::BridgeReport,
+    config: regen_xarm::bridge::BridgeConfig,
 }
 
 #[derive(Serialize)]
@@ -414,10 +414,10 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
     use regen_core::sim::Action;
     use regen_core::suites::{Split, Suite, TaskId};
 
-    use crate::xarm::bridge::{self, BlankCameras, BridgeConfig, CameraSource, TickFlow};
-    use crate::xarm::camera::{SimCameras, follow};
-    use crate::xarm::pipe_camera::PipeCameras;
-    use crate::xarm::safety::SafetyLimits;
+    use regen_xarm::bridge::{self, BlankCameras, BridgeConfig, CameraSource, TickFlow};
+    use regen_xarm::camera::{SimCameras, follow};
+    use regen_xarm::pipe_camera::PipeCameras;
+    use regen_xarm::safety::SafetyLimits;
 
     let (host, port) = split_robot(&a.robot)?;
     let ports = report_ports(&a.report_ports)?;
@@ -444,8 +444,8 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
         hz: a.hz,
         substeps: a.substeps,
         servo: match a.servo {
-            ServoArg::Joint => crate::xarm::bridge::ServoTarget::Joints,
-            ServoArg::Cartesian => crate::xarm::bridge::ServoTarget::Cartesian,
+            ServoArg::Joint => regen_xarm::bridge::ServoTarget::Joints,
+            ServoArg::Cartesian => regen_xarm::bridge::ServoTarget::Cartesian,
         },
         max_steps: a.max_steps,
         steps: a.steps,
@@ -584,7 +584,7 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
 /// A slow joint move (mode 0, 0.35 rad/s: the SDK's default speed) to `q`, with the TCP offset
 /// set to `tcp_offset_mm` along the flange z axis first.
 fn move_to(client: &XarmClient, q: [f32; 7], tcp_offset_mm: f32) -> anyhow::Result<()> {
-    use crate::xarm::controller::arm::MODE_POSITION;
+    use regen_xarm::controller::arm::MODE_POSITION;
     client.set_tcp_offset([0.0, 0.0, tcp_offset_mm, 0.0, 0.0, 0.0])?;
     client.bring_up(MODE_POSITION, Duration::from_secs(10))?;
     client.move_joint(q, 0.35, 8.7)?;
@@ -654,7 +654,7 @@ struct RecordedEpisode {
     steps: usize,
     success: bool,
     loop_hz: f64,
-    stop: Option<crate::xarm::bridge::StopReason>,
+    stop: Option<regen_xarm::bridge::StopReason>,
     violations: usize,
     violation_samples: Vec<String>,
 }
@@ -665,12 +665,12 @@ fn record(a: &RecordArgs, ui: &Ui) -> anyhow::Result<()> {
 
     use regen_core::suites::{Split, Suite, TaskId};
 
-    use crate::xarm::bridge::{self, BridgeConfig, CameraSource};
-    use crate::xarm::camera::SimCameras;
-    use crate::xarm::pipe_camera::PipeCameras;
-    use crate::xarm::record::{Demonstrator, ExpertPolicy, record_episode};
-    use crate::xarm::safety::SafetyLimits;
-    use crate::xarm::teleop::KeyboardTeleop;
+    use regen_xarm::bridge::{self, BridgeConfig, CameraSource};
+    use regen_xarm::camera::SimCameras;
+    use regen_xarm::pipe_camera::PipeCameras;
+    use regen_xarm::record::{Demonstrator, ExpertPolicy, record_episode};
+    use regen_xarm::safety::SafetyLimits;
+    use regen_xarm::teleop::KeyboardTeleop;
 
     let (host, port) = split_robot(&a.robot)?;
     let ports = report_ports(&a.report_ports)?;
@@ -772,7 +772,7 @@ fn record(a: &RecordArgs, ui: &Ui) -> anyhow::Result<()> {
                 r.file, r.steps, r.success, r.loop_hz, r.stop
             ),
         );
-        let fault = !matches!(r.stop, Some(crate::xarm::bridge::StopReason::Finished));
+        let fault = !matches!(r.stop, Some(regen_xarm::bridge::StopReason::Finished));
         done.push(r);
         if fault {
             break;

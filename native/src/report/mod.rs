@@ -4,9 +4,6 @@
 //! Everything here builds a `String` and does no I/O (the caller writes the files atomically); the
 //! output is deterministic, with fixed decimals.
 
-// The builders are used by the report-writing commands; not every one is called from every build.
-#![allow(dead_code, unused_imports)]
-
 pub mod markdown;
 pub mod svg;
 

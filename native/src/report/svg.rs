@@ -40,6 +40,7 @@ impl Series {
     }
 
     /// The same series with error bars.
+    #[allow(dead_code, reason = "error bars arrive with the multi-seed tables; the plots test them")]
     pub fn with_err(mut self, err: Vec<f64>) -> Series {
         self.err = Some(err);
         self
