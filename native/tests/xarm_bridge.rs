@@ -2,7 +2,7 @@
 //! on free ports, driven by `regen xarm record` (the kitchen scripted expert through the bridge,
 //! written in the demonstrations' MCAP schema) and by `regen xarm run` with an untrained tiny
 //! checkpoint built here (nothing is trained), plus the bad-input contract. The watchdog's fault
-//! cases are unit tests against the in-process controller (`native/src/xarm/tests/bridge.rs`).
+//! cases are unit tests against the in-process controller (`xarm/src/tests/bridge.rs`).
 
 mod common;
 

@@ -6,6 +6,7 @@
 
 mod adapter;
 mod batch;
+mod draw;
 mod mesh;
 mod oneshot;
 mod renderer;

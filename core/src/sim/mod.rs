@@ -10,8 +10,8 @@
 
 pub mod action;
 pub mod body;
+pub mod camera;
 pub mod collide;
-mod draw;
 pub mod hand;
 pub mod kinematics;
 pub mod pose;
@@ -21,6 +21,7 @@ pub mod world;
 
 pub use action::{Action, POS_SCALE, ROT_SCALE};
 pub use body::{Body, BodyKind, Joint, Site};
+pub use camera::Camera;
 pub use pose::Pose;
 pub use shape::{Part, Shape};
 pub use state::SimState;

@@ -64,7 +64,36 @@ pub fn run_expert_perturbed(
     seed: u64,
     perturb: Perturbation,
 ) -> ExpertRun {
+    run_on(task, init, task.build_world(init), max_steps, noise, seed, perturb)
+}
+
+/// The expert of `task` taking over from `start`, a state reached from `init` (by a policy's
+/// rollout, say): a fresh plan from that state, run until the goal holds or `max_steps`. Recording
+/// such runs from the states a policy visits is DAgger-style relabelling (Ross et al., 2011): it
+/// shows how to finish the task from where the policy goes, not only from where the expert goes.
+/// The run's first state is `start`.
+pub fn run_expert_from(
+    task: &Task,
+    init: InitState,
+    start: &SimState,
+    max_steps: u32,
+    noise: f32,
+    seed: u64,
+) -> ExpertRun {
     let mut world = task.build_world(init);
+    world.set_state(start);
+    run_on(task, init, world, max_steps, noise, seed, Perturbation::NONE)
+}
+
+fn run_on(
+    task: &Task,
+    init: InitState,
+    mut world: World,
+    max_steps: u32,
+    noise: f32,
+    seed: u64,
+    perturb: Perturbation,
+) -> ExpertRun {
     let mut expert = task.expert(&world, seed, noise);
     let mut rng = ChaCha8Rng::seed_from_u64(splitmix64(seed ^ 0xDA27_0000_0000_0001));
     let mut offset = [0.0f32; 6];

@@ -18,7 +18,9 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
-pub use demo::{ExpertRun, Perturbation, render_states, render_world, run_expert, run_expert_perturbed};
+pub use demo::{
+    ExpertRun, Perturbation, render_states, render_world, run_expert, run_expert_from, run_expert_perturbed,
+};
 pub use expert::{Expert, GraspMode, Skill};
 pub use init::{InitState, Split, TRAIN_INITS};
 pub use predicates::{Place, Predicate};

@@ -1,5 +1,6 @@
 //! `regen sim ...`: recording expert demonstrations and rendering single frames.
 
+mod dagger;
 mod demos;
 pub use demos::record_train_demos;
 mod pool;
@@ -24,6 +25,9 @@ use crate::ui::Ui;
 pub enum SimCommand {
     /// Record scripted-expert demonstrations as MCAP episodes (resumable).
     Demos(demos::DemosArgs),
+    /// DAgger relabelling: the scripted expert takes over from states a policy's saved rollouts
+    /// visited; the runs that reach the goal become demonstrations.
+    Dagger(dagger::DaggerArgs),
     /// Render the agentview and wrist cameras of one init state, side by side, to a PNG.
     Render(RenderArgs),
 }
@@ -32,6 +36,7 @@ pub enum SimCommand {
 pub fn run(cmd: SimCommand, ui: &Ui) -> anyhow::Result<()> {
     match cmd {
         SimCommand::Demos(a) => demos::run(a, ui),
+        SimCommand::Dagger(a) => dagger::run(a, ui),
         SimCommand::Render(a) => render(a, ui),
     }
 }

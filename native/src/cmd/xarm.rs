@@ -607,7 +607,7 @@ pub struct RecordArgs {
     /// Output folder (episode_NNNN.mcap files).
     #[arg(long)]
     out: std::path::PathBuf,
-    /// Drive the arm from the keyboard (keys in `native/src/xarm/teleop.rs`: w/s a/d r/f move,
+    /// Drive the arm from the keyboard (keys in `xarm/src/teleop.rs`: w/s a/d r/f move,
     /// q/e yaw, space gripper, Enter done, x failed) instead of the kitchen scripted expert.
     #[arg(long)]
     teleop: bool,

@@ -6,12 +6,12 @@ use parry3d::bounding_volume::{Aabb, BoundingVolume};
 
 use super::action::{Action, POS_SCALE, ROT_SCALE};
 use super::body::{Body, BodyKind, Joint};
+use super::camera::Camera;
 use super::collide;
 use super::hand::{self, GRIPPER_OPEN, GRIPPER_SPEED};
 use super::kinematics::{self, GRIPPER_TCP_OFFSET, IkSolver};
 use super::pose::Pose;
 use super::state::SimState;
-use crate::render::Camera;
 
 mod grasp;
 mod queries;

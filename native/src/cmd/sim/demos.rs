@@ -163,7 +163,15 @@ pub fn run(a: DemosArgs, ui: &Ui) -> anyhow::Result<()> {
                     let max_steps = a.suite.step_budget();
                     slots.push(Slot::Run(jobs.len()));
                     let perturb = Perturbation { scale: a.perturb, hold: a.perturb_hold };
-                    jobs.push(Job { task: t.clone(), init, max_steps, noise: a.noise, seed, perturb });
+                    jobs.push(Job {
+                        task: t.clone(),
+                        init,
+                        max_steps,
+                        noise: a.noise,
+                        seed,
+                        perturb,
+                        start: None,
+                    });
                 }
             }
         }

@@ -25,10 +25,22 @@ pub struct Job {
     pub seed: u64,
     /// Perturbation of the executed actions (DART).
     pub perturb: regen_core::suites::Perturbation,
+    /// Where the expert takes over (DAgger relabelling); `None`: the init state.
+    pub start: Option<regen_core::sim::SimState>,
 }
 
 impl Job {
     fn run(&self) -> ExpertRun {
+        if let Some(start) = &self.start {
+            return regen_core::suites::run_expert_from(
+                &self.task,
+                self.init,
+                start,
+                self.max_steps,
+                self.noise,
+                self.seed,
+            );
+        }
         regen_core::suites::run_expert_perturbed(
             &self.task,
             self.init,

@@ -1,13 +1,10 @@
-//! Turns a world into render primitives: bodies, the xArm7 links and the gripper.
+//! Turns a world into render primitives: bodies, the xArm7 links and the gripper. The renderer
+//! reads the world; the simulator knows nothing of drawing (`docs/architecture.md` §3).
 
 use glam::{Quat, Vec3};
 
-use super::hand;
-use super::kinematics;
-use super::pose::Pose;
-use super::shape::Shape;
-use super::world::World;
-use crate::render::Primitive;
+use super::scene::Primitive;
+use crate::sim::{Pose, Shape, World, hand, kinematics};
 
 const ARM_COLOR: [f32; 3] = [0.88, 0.88, 0.9];
 const JOINT_COLOR: [f32; 3] = [0.35, 0.36, 0.4];
