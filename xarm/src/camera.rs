@@ -21,7 +21,7 @@ use std::cell::RefCell;
 use std::rc::Rc;
 use std::time::Instant;
 
-use regen_core::render::{Renderer, View};
+use regen_core::render::{Renderer, observe_blocking};
 use regen_core::sim::Action;
 use regen_core::sim::kinematics::{GRIPPER_TCP_OFFSET, tcp_pose};
 use regen_core::sim::world::World;
@@ -71,13 +71,7 @@ impl CameraSource for SimCameras {
         let world = self.world.borrow();
         let gap = (world.tcp_pose().pos - world.robot_base().mul(&pose_from_wire(&status.pose)).pos).length();
         self.max_gap_mm = self.max_gap_mm.max(gap * 1000.0);
-        let prims = world.primitives();
-        let views = [
-            View { primitives: &prims, camera: world.agentview_camera() },
-            View { primitives: &prims, camera: world.wrist_camera() },
-        ];
-        let mut images = self.renderer.render_blocking(&views)?.into_iter();
-        let (Some(agentview), Some(wrist)) = (images.next(), images.next()) else {
+        let Some((agentview, wrist)) = observe_blocking(&[&*world], &mut self.renderer)?.pop() else {
             return Err(XarmError::Camera("the renderer returned too few images".into()));
         };
         let gripper_units = Some(world.gripper_units());

@@ -18,7 +18,7 @@ pub fn trial_seed(seed: u64, task: usize, init: usize, steps: u32) -> u64 {
 }
 use crate::data::{Episode, EpisodeMeta, Observation, Source, Step};
 use crate::error::{Error, Result};
-use crate::render::{Renderer, View};
+use crate::render::Renderer;
 use crate::sim::{Action, SimState, World};
 use crate::suites::{InitState, Split, Task, TaskId, render_states};
 use crate::wam::{Prediction, WorldActionModel};
@@ -284,27 +284,16 @@ pub fn evaluate_blocking(
 
 /// Both cameras and the proprio of every live environment, all views in one render call.
 async fn observe(live: &[Env], renderer: &mut Renderer) -> Result<Vec<Observation>> {
-    let scenes: Vec<_> = live
-        .iter()
-        .map(|e| (e.world.primitives(), e.world.agentview_camera(), e.world.wrist_camera()))
-        .collect();
-    let views: Vec<View<'_>> = scenes
-        .iter()
-        .flat_map(|(p, a, w)| [View { primitives: p, camera: *a }, View { primitives: p, camera: *w }])
-        .collect();
-    let images = renderer.render(&views).await?;
-    if images.len() != views.len() {
-        return Err(Error::Render(format!("{} images for {} views", images.len(), views.len())));
+    let worlds: Vec<&World> = live.iter().map(|e| &e.world).collect();
+    let frames = crate::render::observe(&worlds, renderer).await?;
+    if frames.len() != live.len() {
+        return Err(Error::Render("renderer returned too few images".into()));
     }
-    let mut images = images.into_iter();
-    let mut obs = Vec::with_capacity(live.len());
-    for env in live {
-        let (Some(agentview), Some(wrist)) = (images.next(), images.next()) else {
-            return Err(Error::Render("renderer returned too few images".into()));
-        };
-        obs.push(Observation { agentview, wrist, proprio: env.world.proprio() });
-    }
-    Ok(obs)
+    Ok(frames
+        .into_iter()
+        .zip(live)
+        .map(|((agentview, wrist), env)| Observation { agentview, wrist, proprio: env.world.proprio() })
+        .collect())
 }
 
 /// The report from the per-task tallies.

@@ -8,6 +8,7 @@ mod adapter;
 mod batch;
 mod draw;
 mod mesh;
+mod observe;
 mod oneshot;
 mod renderer;
 pub mod sample;
@@ -16,5 +17,8 @@ mod targets;
 #[cfg(all(test, not(target_arch = "wasm32")))]
 mod tests;
 
+#[cfg(not(target_arch = "wasm32"))]
+pub use observe::observe_blocking;
+pub use observe::{CameraPair, observe, render_pairs};
 pub use renderer::{BACKGROUND, MAX_RES, MIN_RES, Renderer};
 pub use scene::{Camera, Primitive, View};

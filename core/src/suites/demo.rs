@@ -6,7 +6,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::Result;
-use crate::render::{Renderer, View};
+use crate::render::{CameraPair, Renderer, observe, render_pairs};
 use crate::rng::{gaussian, splitmix64};
 use crate::sim::{SimState, World};
 
@@ -178,33 +178,22 @@ pub async fn render_states(
     let per_call = (renderer.max_batch() / 2).max(1);
     let mut out = Vec::with_capacity(states.len());
     for chunk in states.chunks(per_call) {
-        let mut scenes = Vec::with_capacity(chunk.len());
-        for s in chunk {
-            world.set_state(s);
-            scenes.push((world.primitives(), world.agentview_camera(), world.wrist_camera()));
-        }
-        let views: Vec<View<'_>> = scenes
+        let pairs: Vec<CameraPair> = chunk
             .iter()
-            .flat_map(|(p, a, w)| [View { primitives: p, camera: *a }, View { primitives: p, camera: *w }])
+            .map(|s| {
+                world.set_state(s);
+                CameraPair::of(world)
+            })
             .collect();
-        let mut images = renderer.render(&views).await?.into_iter();
-        while let (Some(a), Some(w)) = (images.next(), images.next()) {
-            out.push((a, w));
-        }
+        out.extend(render_pairs(&pairs, renderer).await?);
     }
     Ok(out)
 }
 
 /// Both cameras of a world's current state.
 pub async fn render_world(world: &World, renderer: &mut Renderer) -> Result<(Image, Image)> {
-    let prims = world.primitives();
-    let views = [
-        View { primitives: &prims, camera: world.agentview_camera() },
-        View { primitives: &prims, camera: world.wrist_camera() },
-    ];
-    let mut images = renderer.render(&views).await?.into_iter();
-    match (images.next(), images.next()) {
-        (Some(a), Some(w)) => Ok((a, w)),
-        _ => Err(crate::error::Error::Render("renderer returned too few images".into())),
+    match observe(&[world], renderer).await?.pop() {
+        Some(pair) => Ok(pair),
+        None => Err(crate::error::Error::Render("renderer returned too few images".into())),
     }
 }

@@ -11,7 +11,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::data::Image;
 use crate::error::{Error, Result};
-use crate::render::{Renderer, View};
+use crate::render::{CameraPair, Renderer, render_pairs};
 use crate::rng::splitmix64;
 use crate::sim::{Action, SimState, World};
 use crate::suites::{InitState, Split, Suite, TaskId};
@@ -94,21 +94,16 @@ pub async fn render_random_scenes(
     let mut start = 0;
     while start < count {
         let end = (start + per_call).min(count);
-        let mut scenes = Vec::with_capacity(end - start);
+        let mut pairs = Vec::with_capacity(end - start);
         for i in start..end {
             let (suite, k) = assignment(suites, i);
             let (_, world) = drive(suite, seed, k)?;
-            scenes.push((world.primitives(), world.agentview_camera(), world.wrist_camera()));
+            pairs.push(CameraPair::of(&world));
         }
-        let views: Vec<View<'_>> = scenes
-            .iter()
-            .flat_map(|(p, a, w)| [View { primitives: p, camera: *a }, View { primitives: p, camera: *w }])
-            .collect();
-        let images = renderer.render(&views).await?;
-        if images.len() != views.len() {
-            return Err(Error::Render("renderer returned too few images".into()));
+        for (a, w) in render_pairs(&pairs, renderer).await? {
+            out.push(a);
+            out.push(w);
         }
-        out.extend(images);
         start = end;
     }
     Ok(out)

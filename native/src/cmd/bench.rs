@@ -13,7 +13,7 @@
 use std::time::Instant;
 
 use clap::{Args, Subcommand};
-use regen_core::render::{Camera, Primitive, Renderer, View};
+use regen_core::render::{CameraPair, Renderer, render_pairs};
 use regen_core::sim::World;
 use regen_core::suites::{Expert, Split, Suite, TRAIN_INITS, Task, TaskId};
 use serde::Serialize;
@@ -110,16 +110,8 @@ impl Env {
 }
 
 /// Primitives and both cameras of every env.
-fn scenes(envs: &[Env]) -> Vec<(Vec<Primitive>, Camera, Camera)> {
-    envs.iter().map(|e| (e.world.primitives(), e.world.agentview_camera(), e.world.wrist_camera())).collect()
-}
-
-/// The agentview and wrist views of every scene, env-major.
-fn views(scenes: &[(Vec<Primitive>, Camera, Camera)]) -> Vec<View<'_>> {
-    scenes
-        .iter()
-        .flat_map(|(p, a, w)| [View { primitives: p, camera: *a }, View { primitives: p, camera: *w }])
-        .collect()
+fn pairs(envs: &[Env]) -> Vec<CameraPair> {
+    envs.iter().map(|e| CameraPair::of(&e.world)).collect()
 }
 
 fn step_all(envs: &mut [Env]) -> anyhow::Result<()> {
@@ -127,9 +119,8 @@ fn step_all(envs: &mut [Env]) -> anyhow::Result<()> {
 }
 
 fn render_all(envs: &[Env], renderer: &mut Renderer) -> anyhow::Result<()> {
-    let scenes = scenes(envs);
-    let images = renderer.render_blocking(&views(&scenes))?;
-    anyhow::ensure!(images.len() == 2 * envs.len(), "renderer returned {} images", images.len());
+    let frames = pollster::block_on(render_pairs(&pairs(envs), renderer))?;
+    anyhow::ensure!(frames.len() == envs.len(), "renderer returned {} image pairs", frames.len());
     Ok(())
 }
 
@@ -164,10 +155,10 @@ fn sim(a: SimBenchArgs, ui: &Ui) -> anyhow::Result<()> {
     })?;
     pb.inc(1);
     pb.set_message("render");
-    let scenes = scenes(&envs);
-    let views = views(&scenes);
+    // The scene is built once: this times the renderer alone.
+    let pairs = pairs(&envs);
     let render_only = time(a.warmup, a.steps, || {
-        renderer.render_blocking(&views)?;
+        pollster::block_on(render_pairs(&pairs, &mut renderer))?;
         Ok(())
     })?;
     pb.finish_and_clear();
@@ -178,9 +169,9 @@ fn sim(a: SimBenchArgs, ui: &Ui) -> anyhow::Result<()> {
         envs: a.envs,
         steps: a.steps,
         steps_per_s: total / with_render,
-        render_frames_per_s: (views.len() * a.steps) as f64 / render_only,
+        render_frames_per_s: (2 * pairs.len() * a.steps) as f64 / render_only,
         physics_steps_per_s: total / physics,
-        render_calls_per_step: views.len().div_ceil(renderer.max_batch()),
+        render_calls_per_step: (2 * pairs.len()).div_ceil(renderer.max_batch()),
         adapter: renderer.adapter_info(),
     };
     ui.result(&result, || {
