@@ -7,6 +7,20 @@ use regen_core::suites::{Suite, Task, TaskId};
 
 use crate::errors::BadInput;
 
+/// The flags that name a model and where it runs (`regen eval`, `regen generate`).
+#[derive(Debug, clap::Args)]
+pub struct ModelArgs {
+    /// The model: NAME.safetensors, NAME.json, their common stem, or a training run's folder.
+    #[arg(long = "model")]
+    pub path: std::path::PathBuf,
+    /// Suite: object, goal, spatial or kitchen.
+    #[arg(long, value_parser = parse_suite)]
+    pub suite: Suite,
+    /// Compute device of the model: `cpu`, or `cuda[:N]` with a `cuda` build.
+    #[arg(long, default_value = "cpu", value_parser = crate::model_io::parse_device)]
+    pub device: candle_core::Device,
+}
+
 /// `--suite`: one of object, goal, spatial, kitchen.
 pub fn parse_suite(s: &str) -> Result<Suite, String> {
     Suite::from_str(s).map_err(|e| e.to_string())

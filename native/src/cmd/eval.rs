@@ -19,29 +19,22 @@ use regen_core::eval::{
     EvalConfig, EvalReport, ImagineConfig, ImagineMetrics, ImagineReport, evaluate_blocking, imagine,
 };
 use regen_core::render::Renderer;
-use regen_core::suites::{Split, Suite, Task};
+use regen_core::suites::{Split, Task};
 use regen_core::wam::{PredictOptions, WorldActionModel};
 use serde::Serialize;
 
 use super::sim::SplitArg;
-use crate::args::{TaskList, parse_noise, parse_positive, parse_suite};
+use crate::args::{ModelArgs, TaskList, parse_noise, parse_positive};
 use crate::errors::BadInput;
 use crate::files::ensure_writable_dir;
-use crate::model_io::{load_episodes, load_model_on, parse_device, write_atomic};
+use crate::model_io::{load_episodes, load_model_on, write_atomic};
 use crate::ui::Ui;
 
 /// `regen eval`.
 #[derive(Debug, Args)]
 pub struct EvalArgs {
-    /// The model: NAME.safetensors, NAME.json, their common stem, or a training run's folder.
-    #[arg(long)]
-    model: PathBuf,
-    /// Suite: object, goal, spatial or kitchen.
-    #[arg(long, value_parser = parse_suite)]
-    suite: Suite,
-    /// Compute device of the model: `cpu`, or `cuda[:N]` with a `cuda` build.
-    #[arg(long, default_value = "cpu", value_parser = parse_device)]
-    device: candle_core::Device,
+    #[command(flatten)]
+    model: ModelArgs,
     /// Tasks: `all`, a range `0-5`, a list `0,3,5` or a mix `0-3,7`.
     #[arg(long, default_value = "all")]
     tasks: TaskList,
@@ -125,8 +118,8 @@ struct ImagineSummary {
 
 /// Runs `regen eval`.
 pub fn run(a: EvalArgs, ui: &Ui) -> anyhow::Result<()> {
-    let tasks = a.tasks.resolve(a.suite)?;
-    let model = load_model_on(&a.model, &a.device)?;
+    let tasks = a.tasks.resolve(a.model.suite)?;
+    let model = load_model_on(&a.model.path, &a.model.device)?;
     let predict = PredictOptions { steps: a.steps, seed: a.seed, temperature: a.temperature };
     match &a.data {
         Some(data) if a.imagine => run_imagine(&a, ui, &model, &tasks, data, predict),
@@ -156,10 +149,10 @@ fn run_closed_loop(
         step_budget: a.max_steps,
         record: a.save_rollouts.is_some(),
         exec_horizon: a.exec_horizon,
-        ..EvalConfig::new(a.suite, tasks.iter().map(|t| t.id).collect())
+        ..EvalConfig::new(a.model.suite, tasks.iter().map(|t| t.id).collect())
     };
     cfg.validate().map_err(|e| BadInput(e.to_string()))?;
-    let root = a.save_rollouts.as_ref().map(|d| d.join(a.suite.name()));
+    let root = a.save_rollouts.as_ref().map(|d| d.join(a.model.suite.name()));
     if let Some(root) = &root {
         for t in tasks {
             ensure_writable_dir(&root.join(format!("task{}", t.id)))?;
@@ -194,7 +187,7 @@ fn run_closed_loop(
     }
     let report = result?;
     let summary = EvalSummary {
-        model: a.model.display().to_string(),
+        model: a.model.path.display().to_string(),
         report,
         rollouts: root.as_ref().map(|r| r.display().to_string()),
     };
@@ -239,11 +232,11 @@ fn run_imagine(
 ) -> anyhow::Result<()> {
     let started = Instant::now();
     let ids: Vec<usize> = tasks.iter().map(|t| t.id).collect();
-    let episodes = load_episodes(data, a.suite.name(), &ids)?;
+    let episodes = load_episodes(data, a.model.suite.name(), &ids)?;
     if episodes.is_empty() {
         return Err(BadInput(format!(
             "no successful {} episode of the requested tasks under {}",
-            a.suite,
+            a.model.suite,
             data.display()
         ))
         .into());
@@ -255,8 +248,11 @@ fn run_imagine(
         pb.set_position(done as u64);
     })?;
     pb.finish_and_clear();
-    let summary =
-        ImagineSummary { model: a.model.display().to_string(), data: data.display().to_string(), report };
+    let summary = ImagineSummary {
+        model: a.model.path.display().to_string(),
+        data: data.display().to_string(),
+        report,
+    };
     ui.result(&summary, || {
         ui.line(
             None,

@@ -25,25 +25,18 @@ use regen_core::suites::{Suite, TRAIN_INITS};
 use regen_core::wam::PredictOptions;
 use serde::Serialize;
 
-use crate::args::{TaskList, parse_noise, parse_positive, parse_suite};
+use crate::args::{ModelArgs, TaskList, parse_noise, parse_positive};
 use crate::errors::BadInput;
 use crate::files::{ensure_writable_dir, write_atomic};
-use crate::model_io::{load_episodes, load_model_on, parse_device};
+use crate::model_io::{load_episodes, load_model_on};
 use crate::png_out::write_png;
 use crate::ui::Ui;
 
 /// `regen generate`.
 #[derive(Debug, Args)]
 pub struct GenerateArgs {
-    /// The model: NAME.safetensors, NAME.json, their common stem, or a training run's folder.
-    #[arg(long)]
-    model: PathBuf,
-    /// Suite: object, goal, spatial or kitchen.
-    #[arg(long, value_parser = parse_suite)]
-    suite: Suite,
-    /// Compute device of the model: `cpu`, or `cuda[:N]` with a `cuda` build.
-    #[arg(long, default_value = "cpu", value_parser = parse_device)]
-    device: candle_core::Device,
+    #[command(flatten)]
+    model: ModelArgs,
     /// Previous tasks to replay: `all`, a range `0-5`, a list `0,3,5` or a mix `0-3,7`.
     #[arg(long)]
     prev_tasks: TaskList,
@@ -150,7 +143,7 @@ fn filmstrip(tr: &PseudoTrajectory, every: usize) -> Option<Image> {
 /// Runs `regen generate`.
 pub fn run(a: GenerateArgs, ui: &Ui) -> anyhow::Result<()> {
     let started = Instant::now();
-    let prev: Vec<usize> = a.prev_tasks.resolve(a.suite)?.iter().map(|t| t.id).collect();
+    let prev: Vec<usize> = a.prev_tasks.resolve(a.model.suite)?.iter().map(|t| t.id).collect();
     let cfg = GenerateConfig {
         t_max: a.t_max,
         window: a.window,
@@ -162,7 +155,7 @@ pub fn run(a: GenerateArgs, ui: &Ui) -> anyhow::Result<()> {
         max_batch: a.batch,
     };
     cfg.validate().map_err(|e| BadInput(e.to_string()))?;
-    let model = load_model_on(&a.model, &a.device)?;
+    let model = load_model_on(&a.model.path, &a.model.device)?;
     let res = model.resolution();
     let mut renderer = if a.dagger || a.ground {
         Some(pollster::block_on(Renderer::new(res)).context("cannot start the renderer")?)
@@ -174,15 +167,15 @@ pub fn run(a: GenerateArgs, ui: &Ui) -> anyhow::Result<()> {
             let indices: Vec<usize> = (0..a.per_task.min(TRAIN_INITS)).collect();
             let mut seeds = Vec::new();
             for &t in &prev {
-                seeds.extend(dagger_seeds_blocking(a.suite, t, &indices, r)?);
+                seeds.extend(dagger_seeds_blocking(a.model.suite, t, &indices, r)?);
             }
             (seeds, SeedPolicy::OwnTask)
         }
         (Some(dir), _) => (current_seeds(&a, ui, dir, &prev, res)?, SeedPolicy::Shared),
         _ => return Err(BadInput("--current-data DIR is needed without --dagger".into()).into()),
     };
-    let chains = plan_chains(a.suite, &prev, a.per_task, &seeds, policy)?;
-    let root = a.out.join(a.suite.name());
+    let chains = plan_chains(a.model.suite, &prev, a.per_task, &seeds, policy)?;
+    let root = a.out.join(a.model.suite.name());
     for t in &prev {
         ensure_writable_dir(&root.join(format!("task{t}")))?;
     }
@@ -202,7 +195,7 @@ pub fn run(a: GenerateArgs, ui: &Ui) -> anyhow::Result<()> {
     for tr in &trajs {
         let stem = stem(&root, tr);
         let mcap = stem.with_extension("mcap");
-        let bytes = episode_to_bytes(&tr.to_episode(a.suite, a.stage))?;
+        let bytes = episode_to_bytes(&tr.to_episode(a.model.suite, a.stage))?;
         write_atomic(&mcap, &bytes).with_context(|| format!("cannot write {}", mcap.display()))?;
         files.push(mcap.display().to_string());
         if let Some(strip) = filmstrip(tr, a.every) {
@@ -215,7 +208,7 @@ pub fn run(a: GenerateArgs, ui: &Ui) -> anyhow::Result<()> {
     let grounded = match &mut renderer {
         Some(r) if a.ground => {
             let pb = ui.progress(trajs.len() as u64, "ground");
-            let report = ground_blocking(a.suite, &trajs, r, &mut |d, _| pb.set_position(d as u64))?;
+            let report = ground_blocking(a.model.suite, &trajs, r, &mut |d, _| pb.set_position(d as u64))?;
             pb.finish_and_clear();
             Some(report)
         }
@@ -223,8 +216,8 @@ pub fn run(a: GenerateArgs, ui: &Ui) -> anyhow::Result<()> {
     };
     let summary = GenerateSummary::of(&trajs);
     let out = Summary {
-        model: a.model.display().to_string(),
-        suite: a.suite,
+        model: a.model.path.display().to_string(),
+        suite: a.model.suite,
         out: root.display().to_string(),
         prev_tasks: prev,
         dagger: a.dagger,
@@ -249,10 +242,12 @@ fn current_seeds(
     prev: &[usize],
     res: u32,
 ) -> anyhow::Result<Vec<Seed>> {
-    let all: Vec<usize> = (0..a.suite.num_tasks()).collect();
-    let episodes = load_episodes(dir, a.suite.name(), &all)?;
+    let all: Vec<usize> = (0..a.model.suite.num_tasks()).collect();
+    let episodes = load_episodes(dir, a.model.suite.name(), &all)?;
     if episodes.is_empty() {
-        return Err(BadInput(format!("no successful {} episode under {}", a.suite, dir.display())).into());
+        return Err(
+            BadInput(format!("no successful {} episode under {}", a.model.suite, dir.display())).into()
+        );
     }
     let mut shared: Vec<usize> = episodes.iter().map(|e| e.meta.task).filter(|t| prev.contains(t)).collect();
     shared.sort_unstable();

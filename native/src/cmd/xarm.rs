@@ -297,6 +297,22 @@ pub enum CameraKind {
     Blank,
 }
 
+/// Where the images come from (`regen xarm run`, `regen xarm record`).
+#[derive(Debug, Args)]
+pub struct CameraArgs {
+    /// Camera source (`regen xarm record` takes `pipe` only with `--teleop`).
+    #[arg(long, value_enum, default_value_t = CameraKind::Sim)]
+    cameras: CameraKind,
+    /// With `--cameras pipe`: a shell command writing the front camera's frames as raw RGB24,
+    /// `{res}`x`{res}` pixels each (`{res}` is replaced by the model's resolution), e.g.
+    /// `ffmpeg -loglevel error -f v4l2 -i /dev/video0 -vf scale={res}:{res} -pix_fmt rgb24 -f rawvideo -`.
+    #[arg(long, required_if_eq("cameras", "pipe"))]
+    agentview_cmd: Option<String>,
+    /// With `--cameras pipe`: the same for the wrist camera.
+    #[arg(long, required_if_eq("cameras", "pipe"))]
+    wrist_cmd: Option<String>,
+}
+
 /// `regen xarm run --servo`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum ServoArg {
@@ -321,17 +337,8 @@ pub struct RunArgs {
     /// Report ports of the normal, rich and real streams (the loop reads normal and real).
     #[arg(long, value_delimiter = ',', default_value = "30001,30002,30003")]
     report_ports: Vec<u16>,
-    /// Camera source.
-    #[arg(long, value_enum, default_value_t = CameraKind::Sim)]
-    cameras: CameraKind,
-    /// With `--cameras pipe`: a shell command writing the front camera's frames as raw RGB24,
-    /// `{res}`x`{res}` pixels each (`{res}` is replaced by the model's resolution), e.g.
-    /// `ffmpeg -loglevel error -f v4l2 -i /dev/video0 -vf scale={res}:{res} -pix_fmt rgb24 -f rawvideo -`.
-    #[arg(long, required_if_eq("cameras", "pipe"))]
-    agentview_cmd: Option<String>,
-    /// With `--cameras pipe`: the same for the wrist camera.
-    #[arg(long, required_if_eq("cameras", "pipe"))]
-    wrist_cmd: Option<String>,
+    #[command(flatten)]
+    cam: CameraArgs,
     /// Control rate, Hz.
     #[arg(long, default_value_t = 15.0)]
     hz: f32,
@@ -456,7 +463,7 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
         ..BridgeConfig::default()
     };
     // The local scene (before connecting: a bad task is bad input, not a robot problem).
-    let world = match a.cameras {
+    let world = match a.cam.cameras {
         CameraKind::Sim => {
             let suite = Suite::Kitchen;
             let id = suite.instructions().iter().position(|t| *t == a.task).ok_or_else(|| {
@@ -482,7 +489,7 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
         Some((_, w)) => Some(SimCameras::new(w.clone(), res)?),
         None => None,
     };
-    let mut other: Box<dyn CameraSource> = match (a.cameras, &a.agentview_cmd, &a.wrist_cmd) {
+    let mut other: Box<dyn CameraSource> = match (a.cam.cameras, &a.cam.agentview_cmd, &a.cam.wrist_cmd) {
         (CameraKind::Pipe, Some(front), Some(wrist)) => {
             Box::new(PipeCameras::spawn(front, wrist, res, Duration::from_secs(10))?)
         }
@@ -543,7 +550,7 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
     let summary = RunSummary {
         robot: format!("{host}:{port}"),
         task: a.task.clone(),
-        cameras: format!("{:?}", a.cameras).to_lowercase(),
+        cameras: format!("{:?}", a.cam.cameras).to_lowercase(),
         success: world.as_ref().map(|_| success_step.is_some()),
         success_step,
         translation_kept: if asked > 0.0 { moved / asked } else { 1.0 },
@@ -611,16 +618,8 @@ pub struct RecordArgs {
     /// q/e yaw, space gripper, Enter done, x failed) instead of the kitchen scripted expert.
     #[arg(long)]
     teleop: bool,
-    /// Camera source: `sim` (a local kitchen scene following the arm) or, with `--teleop`,
-    /// `pipe` (real cameras, see `regen xarm run --help`).
-    #[arg(long, value_enum, default_value_t = CameraKind::Sim)]
-    cameras: CameraKind,
-    /// With `--cameras pipe`: the front camera's frame-writing command.
-    #[arg(long, required_if_eq("cameras", "pipe"))]
-    agentview_cmd: Option<String>,
-    /// With `--cameras pipe`: the wrist camera's frame-writing command.
-    #[arg(long, required_if_eq("cameras", "pipe"))]
-    wrist_cmd: Option<String>,
+    #[command(flatten)]
+    cam: CameraArgs,
     /// Episodes to record (train-split init states from `--init` on).
     #[arg(long, default_value_t = 1)]
     episodes: usize,
@@ -684,7 +683,7 @@ fn record(a: &RecordArgs, ui: &Ui) -> anyhow::Result<()> {
     if !(a.noise.is_finite() && a.noise >= 0.0) {
         return Err(BadInput("--noise must be a non-negative number".into()).into());
     }
-    let scene = match (a.cameras, a.teleop) {
+    let scene = match (a.cam.cameras, a.teleop) {
         (CameraKind::Sim, _) => true,
         (CameraKind::Pipe, true) => false,
         _ => {
@@ -699,7 +698,7 @@ fn record(a: &RecordArgs, ui: &Ui) -> anyhow::Result<()> {
     let cfg = BridgeConfig { max_steps: a.max_steps, limits, verbose: a.verbose, ..BridgeConfig::default() };
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let task = suite.task(TaskId(id))?;
-    let mut pipe = match (&a.agentview_cmd, &a.wrist_cmd) {
+    let mut pipe = match (&a.cam.agentview_cmd, &a.cam.wrist_cmd) {
         (Some(front), Some(wrist)) if !scene => {
             Some(PipeCameras::spawn(front, wrist, a.res, Duration::from_secs(10))?)
         }
