@@ -20,8 +20,6 @@ pub mod policy;
 pub mod samples;
 pub mod scenes;
 #[cfg(test)]
-mod tests_measure;
-#[cfg(test)]
 pub(crate) mod tests_model;
 #[cfg(test)]
 mod tests_tokenizer;

@@ -1,5 +1,5 @@
-//! Tests of the image tokenizer (shapes, gradients, conversions, training) and the measurement of
-//! the `small` tokenizer on random scene renders (`#[ignore]`, release).
+//! Tests of the image tokenizer (shapes, gradients, conversions, training). Its held-out PSNR on
+//! random scene renders is measured by `regen train-tokenizer`.
 
 use candle_core::{DType, Device, Var};
 use candle_nn::{VarBuilder, VarMap};
@@ -155,85 +155,4 @@ fn lr_schedule_warms_up_and_decays() {
     assert!((lr_at(50, 1000, 1.0) - 1.0).abs() < 1e-6);
     assert!(lr_at(999, 1000, 1.0) < 0.06);
     assert!(lr_at(500, 1000, 1.0) > lr_at(800, 1000, 1.0));
-}
-
-/// Measurement: trains `small` on random renders of all four suites and reports held-out PSNR.
-/// `cargo test -p regen-core --release --lib wam::tests_tokenizer -- --ignored --nocapture`
-/// (REGEN_TOK_SECS: training budget in seconds, default 240; REGEN_TOK_SCENES: training scenes,
-/// default 1000 = 2000 renders; REGEN_TOK_ITERS overrides the budget; REGEN_TOK_BATCH, REGEN_TOK_LR,
-/// REGEN_TOK_CFG (JSON) override the defaults; REGEN_TOK_SAVE: path to save the safetensors).
-#[cfg(not(target_arch = "wasm32"))]
-#[test]
-#[ignore]
-fn measure_small_tokenizer_on_random_renders() {
-    use std::time::Instant;
-
-    use crate::suites::Suite;
-    use crate::wam::scenes::render_random_scenes;
-    let env = |k: &str, d: f64| std::env::var(k).ok().and_then(|v| v.parse().ok()).unwrap_or(d);
-    let (secs, scenes) = (env("REGEN_TOK_SECS", 240.0), env("REGEN_TOK_SCENES", 1000.0) as usize);
-    let cfg: TokenizerConfig = match std::env::var("REGEN_TOK_CFG") {
-        Ok(json) => serde_json::from_str(&json).unwrap(),
-        Err(_) => TokenizerConfig::small(),
-    };
-    println!("config {}", serde_json::to_string(&cfg).unwrap());
-    let t0 = Instant::now();
-    let mut r = pollster::block_on(crate::render::Renderer::new(cfg.res as u32)).unwrap();
-    let train = pollster::block_on(render_random_scenes(&mut r, &Suite::ALL, scenes, 1)).unwrap();
-    let held = pollster::block_on(render_random_scenes(&mut r, &Suite::ALL, 100, 2)).unwrap();
-    println!(
-        "rendered {} train + {} held-out images in {:.1}s",
-        train.len(),
-        held.len(),
-        t0.elapsed().as_secs_f32()
-    );
-    let (batch, lr) = (env("REGEN_TOK_BATCH", 4.0) as usize, env("REGEN_TOK_LR", 4e-3));
-    // Probe the speed (the first 10 iterations warm the allocator up and are not counted).
-    let (mut t1, mut probe_s) = (Instant::now(), 1.0);
-    train_tokenizer(&train, &cfg, 40, batch, lr, 0, &mut |i, _| match i {
-        9 => t1 = Instant::now(),
-        39 => probe_s = t1.elapsed().as_secs_f64(),
-        _ => {}
-    })
-    .unwrap();
-    let rate = 30.0 / probe_s;
-    let iters = match std::env::var("REGEN_TOK_ITERS") {
-        Ok(v) => v.parse().unwrap(),
-        Err(_) => ((secs * rate) as usize).max(20),
-    };
-    println!("probe: {rate:.2} it/s at batch {batch}; training {iters} iterations");
-    let t2 = Instant::now();
-    let (vm, mut report) = train_tokenizer(&train, &cfg, iters, batch, lr, 0, &mut |i, l| {
-        if i % (iters / 10).max(1) == 0 {
-            println!("  iter {i:5}  loss {l:.5}  psnr~{:.1} dB", 10.0 * (1.0 / l.max(1e-10)).log10());
-        }
-    })
-    .unwrap();
-    let train_s = t2.elapsed().as_secs_f64();
-    let tok =
-        ImageTokenizer::new(cfg.clone(), VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu)).unwrap();
-    let t3 = Instant::now();
-    let rec = tok.reconstruct(&held).unwrap();
-    let enc_rate = held.len() as f64 / t3.elapsed().as_secs_f64();
-    report.heldout_psnr = Some(mean_psnr(&held, &rec));
-    let split = |v: &[Image], k| v.iter().skip(k).step_by(2).cloned().collect::<Vec<_>>();
-    println!(
-        "small tokenizer: {iters} it in {train_s:.0}s = {:.2} it/s ({:.0} img/s), batch {batch}, lr {lr}",
-        iters as f64 / train_s,
-        (iters * batch) as f64 / train_s
-    );
-    println!(
-        "train PSNR {:.2} dB; held-out PSNR {:.2} dB over {} renders (agentview {:.2}, wrist {:.2}); \
-         reconstruct {enc_rate:.0} img/s; final loss {:.5}",
-        report.train_psnr,
-        report.heldout_psnr.unwrap_or(f32::NAN),
-        held.len(),
-        mean_psnr(&split(&held, 0), &split(&rec, 0)),
-        mean_psnr(&split(&held, 1), &split(&rec, 1)),
-        report.final_loss
-    );
-    println!("report: {}", serde_json::to_string(&report).unwrap());
-    if let Ok(path) = std::env::var("REGEN_TOK_SAVE") {
-        vm.save(path).unwrap();
-    }
 }
