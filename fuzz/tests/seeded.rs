@@ -50,3 +50,23 @@ fn checkpoint_loader_survives_mutations() {
     }
     eprintln!("checkpoint: {n} mutated inputs in {:.1} s", t0.elapsed().as_secs_f64());
 }
+
+/// Inputs on which a coverage-guided run crashed a target; each must now be an error or a value.
+#[test]
+fn crashes_found_by_afl_stay_fixed() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/crashes");
+    let mut files: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    assert!(!files.is_empty());
+    for path in files {
+        let bytes = std::fs::read(&path).unwrap();
+        let name = path.file_name().unwrap().to_string_lossy().to_string();
+        let target =
+            if name.starts_with("mcap_episode") { regen_fuzz::mcap_episode } else { regen_fuzz::checkpoint };
+        let r = std::panic::catch_unwind(|| target(&bytes));
+        assert!(r.is_ok(), "{name} panics");
+        if name.starts_with("mcap_episode") {
+            assert!(regen_core::data::read_episode(&bytes).is_err(), "{name} is corrupt");
+        }
+    }
+}

@@ -164,6 +164,7 @@ pub(crate) fn scan(
     if !bytes.starts_with(mcap::MAGIC) {
         return Err(Error::Mcap(McapError::NotMcap));
     }
+    check_uncompressed_chunks(bytes)?;
     let options = LinearReaderOptions::default()
         .with_validate_chunk_crcs(true)
         .with_validate_data_section_crc(true)
@@ -202,6 +203,61 @@ pub(crate) fn scan(
         }
     }
     Ok(registry.order.iter().filter_map(|id| registry.channels.get(id).cloned()).collect())
+}
+
+/// Checks that every record inside an uncompressed chunk fits in the chunk. The `mcap` crate's
+/// linear reader (0.26) subtracts a record's length from what is left of its chunk without a
+/// check, which overflows on such a file (a panic with overflow checks, a wrap-around without):
+/// found by fuzzing (`fuzz/tests/crashes/mcap_episode_1.bin`). Compressed chunks are checked by
+/// the decompressor and the chunk CRC; top-level truncation is left to the reader, which names it.
+fn check_uncompressed_chunks(bytes: &[u8]) -> Result<()> {
+    let u64_at = |b: &[u8], at: usize| -> Option<u64> {
+        b.get(at..at.checked_add(8)?).map(|s| u64::from_le_bytes(s.try_into().expect("8 bytes")))
+    };
+    let u32_at = |b: &[u8], at: usize| -> Option<u32> {
+        b.get(at..at.checked_add(4)?).map(|s| u32::from_le_bytes(s.try_into().expect("4 bytes")))
+    };
+    let mut pos = mcap::MAGIC.len();
+    while let (Some(&opcode), Some(len)) = (bytes.get(pos), u64_at(bytes, pos + 1)) {
+        let start = pos + 9;
+        // The record as far as the file goes (the reader reports a truncation itself).
+        let end = usize::try_from(len).ok().and_then(|l| start.checked_add(l));
+        let body = &bytes[start.min(bytes.len())..end.unwrap_or(usize::MAX).min(bytes.len())];
+        if opcode == op::CHUNK {
+            // Message start/end time (16), uncompressed size (8), CRC (4), compression string,
+            // records length (8), records.
+            let header = u32_at(body, 28).and_then(|c| {
+                let c = c as usize;
+                Some((body.get(32..32 + c)?, u64_at(body, 32 + c)?, 40 + c))
+            });
+            if let Some((compression, declared, records_at)) = header {
+                if compression.is_empty() {
+                    let available = &body[records_at.min(body.len())..];
+                    let mut at: u64 = 0;
+                    while at < declared {
+                        let overrun = || {
+                            malformed(format!(
+                                "chunk record at byte {pos}: a record at offset {at} overruns the chunk"
+                            ))
+                        };
+                        if at + 9 > declared {
+                            return Err(overrun());
+                        }
+                        let Some(inner) = u64_at(available, at as usize + 1) else { break };
+                        match (at + 9).checked_add(inner) {
+                            Some(next) if next <= declared => at = next,
+                            _ => return Err(overrun()),
+                        }
+                    }
+                }
+            }
+        }
+        match end {
+            Some(e) if e <= bytes.len() && opcode != op::FOOTER => pos = e,
+            _ => break,
+        }
+    }
+    Ok(())
 }
 
 /// One-line cause for a reader error, naming truncation when the input ran out.
