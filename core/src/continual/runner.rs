@@ -38,7 +38,9 @@ pub struct ContinualConfig {
     pub eval_batch: usize,
     /// Step budget per evaluation trial (`None` = the suite's).
     pub step_budget: Option<u32>,
-    /// Actions of each predicted chunk executed before re-planning in the evaluations.
+    /// Actions of each predicted chunk executed before re-planning in the evaluations (a config
+    /// written before this setting existed ran whole chunks, and reads back so).
+    #[serde(default = "whole_chunk")]
     pub exec_horizon: usize,
     /// Fine-tuning steps per stage.
     pub iters: usize,
@@ -64,6 +66,10 @@ pub struct ContinualConfig {
     pub packnet_retrain: usize,
     /// Base seed (data order, flow noise, evaluation, generation).
     pub seed: u64,
+}
+
+fn whole_chunk() -> usize {
+    crate::wam::CHUNK
 }
 
 impl ContinualConfig {

@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
-use regen_core::continual::{EwcConfig, StagePlan, Strategy};
+use regen_core::continual::{ContinualConfig, EwcConfig, StagePlan, Strategy};
 use regen_core::data::Episode;
 use regen_core::eval::{EvalReport, evaluate_blocking};
 use regen_core::render::Renderer;
@@ -118,29 +118,31 @@ fn requested(a: &ContinualArgs) -> anyhow::Result<Protocol> {
     let cfg = load_config(&base_model).map_err(|e| BadInput(format!("base model: {e:#}")))?;
     let replays = a.replays.unwrap_or(pre.replays);
     Ok(Protocol {
-        suite: a.suite,
         preset: a.preset.clone(),
         methods,
         base_model,
         resolution: cfg.wam.resolution() as u32,
-        plan,
         demos_per_task: a.demos_per_task.unwrap_or(pre.demos_per_task).min(regen_core::suites::TRAIN_INITS),
-        trials: a.trials.unwrap_or(pre.trials),
-        eval_batch: 50,
-        step_budget: a.max_steps.map(|s| s as u32),
-        exec_horizon: a.exec_horizon,
-        iters: a.iters.unwrap_or(pre.iters),
-        batch: a.batch.unwrap_or(pre.batch),
-        lr: 1e-4,
-        lora_lr: 5e-4,
-        aug_copies: pre.aug_copies,
-        replays,
-        generate: generate_config(a.t_max.unwrap_or(pre.t_max), replays, a.seed),
-        ewc: EwcConfig { fisher_samples: pre.fisher_samples, ..EwcConfig::default() },
-        lora: LoraConfig::default(),
-        packnet_prune: 0.75,
-        packnet_retrain: pre.packnet_retrain,
-        seed: a.seed,
+        config: ContinualConfig {
+            suite: a.suite,
+            plan,
+            trials: a.trials.unwrap_or(pre.trials),
+            eval_batch: 50,
+            step_budget: a.max_steps.map(|s| s as u32),
+            exec_horizon: a.exec_horizon,
+            iters: a.iters.unwrap_or(pre.iters),
+            batch: a.batch.unwrap_or(pre.batch),
+            lr: 1e-4,
+            lora_lr: 5e-4,
+            aug_copies: pre.aug_copies,
+            replays,
+            generate: generate_config(a.t_max.unwrap_or(pre.t_max), replays, a.seed),
+            ewc: EwcConfig { fisher_samples: pre.fisher_samples, ..EwcConfig::default() },
+            lora: LoraConfig::default(),
+            packnet_prune: 0.75,
+            packnet_retrain: pre.packnet_retrain,
+            seed: a.seed,
+        },
     })
 }
 
@@ -181,7 +183,7 @@ pub fn run(a: ContinualArgs, ui: &Ui) -> anyhow::Result<()> {
     } else {
         let mut failures = Vec::new();
         for &m in &protocol.methods {
-            let pb = ui.progress(protocol.plan.len() as u64, m.name());
+            let pb = ui.progress(protocol.config.plan.len() as u64, m.name());
             if let Err(e) = run_method(&sh, m, &mut |line| ui.line(Some(&pb), line)) {
                 failures.push(format!("{m}: {e:#}"));
             }
@@ -192,7 +194,7 @@ pub fn run(a: ContinualArgs, ui: &Ui) -> anyhow::Result<()> {
     let mut per_method = Vec::new();
     for &m in &protocol.methods {
         let mut recs: Vec<StageRecord> = Vec::new();
-        for s in 1..=protocol.plan.len() {
+        for s in 1..=protocol.config.plan.len() {
             match read_record(&a.out, m, s)? {
                 Some(r) => recs.push(r),
                 None => break,
@@ -232,13 +234,20 @@ pub fn run(a: ContinualArgs, ui: &Ui) -> anyhow::Result<()> {
 /// Demonstrations (recorded when missing) and the base model's evaluation (run once).
 fn prepare(a: &ContinualArgs, p: &Protocol, ui: &Ui) -> anyhow::Result<(Vec<Episode>, EvalReport)> {
     let data = a.data.clone().unwrap_or_else(|| a.out.join("demos"));
-    let tasks: Vec<usize> = p.plan.stages.iter().flatten().copied().collect();
+    let tasks: Vec<usize> = p.config.plan.stages.iter().flatten().copied().collect();
     if a.data.is_none() && a.only.is_none() {
         ui.notice(None, &format!("recording {} demos per task into {}", p.demos_per_task, data.display()));
         let list = tasks.iter().map(usize::to_string).collect::<Vec<_>>().join(",");
-        crate::cmd::sim::record_train_demos(p.suite, &list, p.demos_per_task, p.resolution, p.seed, &data)?;
+        crate::cmd::sim::record_train_demos(
+            p.config.suite,
+            &list,
+            p.demos_per_task,
+            p.resolution,
+            p.config.seed,
+            &data,
+        )?;
     }
-    let mut demos = load_episodes(&data, p.suite.name(), &tasks)?;
+    let mut demos = load_episodes(&data, p.config.suite.name(), &tasks)?;
     demos.retain(|e| e.meta.init_id.is_none_or(|i| (i as usize) < p.demos_per_task));
     for &t in &tasks {
         if !demos.iter().any(|e| e.meta.task == t) {
@@ -266,7 +275,7 @@ fn prepare(a: &ContinualArgs, p: &Protocol, ui: &Ui) -> anyhow::Result<(Vec<Epis
         let model = load_model(&p.base_model)?;
         let mut renderer =
             pollster::block_on(Renderer::new(model.resolution())).context("cannot start the renderer")?;
-        let cfg = p.config().eval_config(p.plan.stages[0].clone(), 1);
+        let cfg = p.config.eval_config(p.config.plan.stages[0].clone(), 1);
         let pb = ui.progress((cfg.tasks.len() * cfg.trials) as u64, "base eval");
         let report = evaluate_blocking(&model, &mut renderer, &cfg, &mut |prog| {
             pb.set_position(prog.done as u64);
@@ -284,7 +293,7 @@ fn run_workers(a: &ContinualArgs, p: &Protocol, ui: &Ui) -> anyhow::Result<Vec<S
     let exe = std::env::current_exe().context("cannot find the regen executable")?;
     let base_args: Vec<String> =
         std::env::args().skip(1).filter(|x| x != "--json" && x != "--quiet").collect();
-    let total = (p.methods.len() * p.plan.len()) as u64;
+    let total = (p.methods.len() * p.config.plan.len()) as u64;
     let pb = ui.progress(total, "continual");
     // The longest (generating, then simulator-replay and PackNet) methods start first.
     let cost = |m: &Strategy| match m {
@@ -334,7 +343,7 @@ fn run_workers(a: &ContinualArgs, p: &Protocol, ui: &Ui) -> anyhow::Result<Vec<S
         let done = p
             .methods
             .iter()
-            .map(|&m| (1..=p.plan.len()).filter(|&s| stage_done(&a.out, m, s)).count())
+            .map(|&m| (1..=p.config.plan.len()).filter(|&s| stage_done(&a.out, m, s)).count())
             .sum::<usize>();
         pb.set_position(done as u64);
     }

@@ -74,7 +74,7 @@ pub fn method_result(
     method: Strategy,
     stages: Vec<StageRecord>,
 ) -> anyhow::Result<MethodResult> {
-    let mut m = SuccessMatrix::new(p.plan.stages.clone());
+    let mut m = SuccessMatrix::new(p.config.plan.stages.clone());
     for s in &stages {
         m.push_stage(s.rates.clone())?;
     }
@@ -111,7 +111,7 @@ pub fn collect(
     let methods =
         per_method.into_iter().map(|(m, s)| method_result(p, m, s)).collect::<anyhow::Result<Vec<_>>>()?;
     Ok(Results {
-        suite: p.suite.name().into(),
+        suite: p.config.suite.name().into(),
         preset: p.preset.clone(),
         protocol: p.clone(),
         started_at_commit,
@@ -151,8 +151,8 @@ pub fn markdown(r: &Results) -> String {
         .iter()
         .map(|m| {
             let mut notes = Vec::new();
-            if m.stages_done < p.plan.len() {
-                notes.push(format!("{} of {} stages", m.stages_done, p.plan.len()));
+            if m.stages_done < p.config.plan.len() {
+                notes.push(format!("{} of {} stages", m.stages_done, p.config.plan.len()));
             }
             if !m.nbt_skipped_stages.is_empty() {
                 notes.push(format!("NBT skips stages {:?} (r_nn = 0)", m.nbt_skipped_stages));
@@ -173,13 +173,13 @@ pub fn markdown(r: &Results) -> String {
     md += &format!(
         "Stages {:?}; {} trials per task (test split); {} fine-tuning steps x batch {} per stage; {} \
          replays per previous task; base model `{}`; seed {}; started at commit {}, written at {}.\n\n",
-        p.plan.stages,
-        p.trials,
-        p.iters,
-        p.batch,
-        p.replays,
+        p.config.plan.stages,
+        p.config.trials,
+        p.config.iters,
+        p.config.batch,
+        p.config.replays,
         p.base_model.display(),
-        p.seed,
+        p.config.seed,
         r.started_at_commit.as_deref().unwrap_or("unknown"),
         r.git_commit.as_deref().unwrap_or("unknown")
     );
@@ -201,7 +201,7 @@ pub fn markdown(r: &Results) -> String {
     md += &results_table_md(&r.suite, &task_rows);
     md += "\n## Success matrices (rows: after stage p; columns: tasks of stage n; percent)\n\n";
     for m in &r.methods {
-        let labels = stage_labels(p.plan.len());
+        let labels = stage_labels(p.config.plan.len());
         let frac: Vec<Vec<Option<f64>>> =
             m.matrix.iter().map(|r| r.iter().map(|v| v.map(|x| x / 100.0)).collect()).collect();
         md += &matrix_table_md(m.method.label(), &labels, &labels[..m.matrix.len()], &frac);
@@ -237,7 +237,7 @@ pub fn write(out: &Path, r: &Results) -> anyhow::Result<()> {
     write_atomic(&out.join("results.md"), markdown(r).as_bytes())?;
     let plots = out.join("plots");
     std::fs::create_dir_all(&plots)?;
-    let n = r.protocol.plan.len();
+    let n = r.protocol.config.plan.len();
     for m in &r.methods {
         let frac: Vec<Vec<Option<f64>>> =
             m.matrix.iter().map(|r| r.iter().map(|v| v.map(|x| x / 100.0)).collect()).collect();

@@ -100,13 +100,13 @@ pub fn run_method(
     log: &mut dyn FnMut(&str),
 ) -> anyhow::Result<Vec<StageRecord>> {
     let p = sh.protocol;
-    let config = p.config();
+    let config = &p.config;
     let mut records: Vec<StageRecord> = Vec::new();
     let mut state: Option<State> = None;
     let mut renderer: Option<Renderer> = None;
     let probes = drift_probes(sh);
     let mut base_centroids = None;
-    for stage in 1..=p.plan.len() {
+    for stage in 1..=p.config.plan.len() {
         if let Some(r) = read_record(sh.out, method, stage)? {
             log(&format!("{method} stage {stage}: done before"));
             records.push(r);
@@ -116,11 +116,11 @@ pub fn run_method(
         let started = Instant::now();
         let (model, mut strategy) = match state.take() {
             Some(s) => s,
-            None => load_state(sh, &config, method, &records)?,
+            None => load_state(sh, config, method, &records)?,
         };
         if base_centroids.is_none() {
             let base = load_model(&p.base_model)?;
-            base_centroids = Some(task_centroids(&base, &probes_ref(&probes), p.seed)?);
+            base_centroids = Some(task_centroids(&base, &probes_ref(&probes), p.config.seed)?);
         }
         if renderer.is_none() {
             renderer =
@@ -129,7 +129,7 @@ pub fn run_method(
         let dir = stage_dir(sh.out, method, stage);
         std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
         let mut ctx = StageContext {
-            config: &config,
+            config,
             stage,
             demos: sh.demos,
             renderer: renderer.as_mut().expect("started above"),
@@ -148,7 +148,7 @@ pub fn run_method(
         let mut rec = StageRecord {
             method,
             stage,
-            introduced: p.plan.stages[stage - 1].clone(),
+            introduced: p.config.plan.stages[stage - 1].clone(),
             rates: BTreeMap::new(),
             eval: Vec::new(),
             train: out.train,
@@ -180,7 +180,8 @@ pub fn run_method(
             }
         }
         let masked = strategy.model_for_stage(&model, 1)?;
-        let centroids = task_centroids(masked.as_ref().unwrap_or(&model), &probes_ref(&probes), p.seed)?;
+        let centroids =
+            task_centroids(masked.as_ref().unwrap_or(&model), &probes_ref(&probes), p.config.seed)?;
         rec.drift = Some(action_drift(base_centroids.as_ref().expect("computed above"), &centroids)?);
         rec.seconds = started.elapsed().as_secs_f64();
         write_atomic(&dir.join("done.json"), serde_json::to_string_pretty(&rec)?.as_bytes())?;
@@ -228,7 +229,7 @@ struct ProbeSet {
 fn drift_probes(sh: &Shared<'_>) -> ProbeSet {
     let p = sh.protocol;
     let mut tasks = Vec::new();
-    for &t in &p.plan.stages[0] {
+    for &t in &p.config.plan.stages[0] {
         let eps: Vec<&Episode> = sh.demos.iter().filter(|e| e.meta.task == t).take(2).collect();
         let Some(first) = eps.first() else { continue };
         let obs = eps.iter().flat_map(|e| e.steps.iter().step_by(10).map(|s| s.obs.clone())).collect();
