@@ -1,7 +1,10 @@
 #!/usr/bin/env python3
 """Reads a ReGen episode MCAP with the official `mcap` Python reader and prints a JSON summary.
 
-Usage: read_mcap.py FILE
+Usage: read_mcap.py FILE [--actions]
+
+With --actions the summary also lists every step's action (translation, rotation, gripper), in
+step order.
 
 Every message is decoded as JSON; images are checked (rgb8, step == width*3, base64 data of
 width*height*3 bytes). Exit status 2 when the `mcap` package (or `lz4`, needed for lz4 chunks)
@@ -31,10 +34,11 @@ def fail(msg):
     sys.exit(1)
 
 
-def main(path):
+def main(path, with_actions=False):
     topics = {}
     meta = None
     image_sizes = {}
+    actions = {}
     with open(path, "rb") as f:
         reader = make_reader(f)
         header = reader.get_header()
@@ -57,6 +61,8 @@ def main(path):
                 json.loads(schema.data)  # the schema itself must be JSON
             if channel.topic == "/episode/meta":
                 meta = body
+            if channel.topic == "/action":
+                actions[body["step_index"]] = body["translation"] + body["rotation_axis_angle"] + [body["gripper"]]
             if channel.topic in IMAGE_TOPICS:
                 w, h = body["width"], body["height"]
                 if body["encoding"] != "rgb8":
@@ -92,11 +98,14 @@ def main(path):
         "topics": {t: {k: v for k, v in e.items() if k != "sequences"} for t, e in topics.items()},
         "image_sizes": {t: sorted(list(s)) for t, s in image_sizes.items()},
     }
+    if with_actions:
+        out["actions"] = [actions[i] for i in sorted(actions)]
     print(json.dumps(out, sort_keys=True))
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 2:
-        print("usage: read_mcap.py FILE", file=sys.stderr)
+    args = sys.argv[1:]
+    if len(args) not in (1, 2) or (len(args) == 2 and args[1] != "--actions"):
+        print("usage: read_mcap.py FILE [--actions]", file=sys.stderr)
         sys.exit(64)
-    main(sys.argv[1])
+    main(args[0], len(args) == 2)

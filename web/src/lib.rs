@@ -1,14 +1,24 @@
 //! # regen-web
 //!
-//! The browser facade over [`regen_core`]. This crate builds for `wasm32-unknown-unknown`. The page
-//! that imagines replays in the browser (wasm-bindgen exports, `www/`) is not built yet; today the
-//! crate exposes what such a page lists first: the suites and their instructions.
+//! The browser demo of ReGen: the page in `web/www/` imagines a replay of a previous task with a
+//! shipped WAM, block by block, then grounds the imagined actions in the simulator, side by side,
+//! all computed in the browser (wasm). [`session`] is the run logic in plain Rust (tested natively);
+//! on wasm32 a `wasm` module exports it to the page's Web Worker through `wasm-bindgen`.
+//! `web/build.sh` writes the servable `web/dist/`.
 //!
 //! ```
+//! use regen_web::session::RunSettings;
 //! let goal = regen_web::instructions("goal").unwrap();
 //! assert_eq!(goal[7], "Turn on the stove.");
 //! assert!(regen_web::instructions("nope").is_err());
+//! let s = RunSettings::defaults("object".parse().unwrap());
+//! assert_eq!((s.task, s.current, s.t_max), (0, 6, 48));
+//! assert!(s.validate().is_ok());
 //! ```
+
+pub mod session;
+#[cfg(target_arch = "wasm32")]
+mod wasm;
 
 use regen_core::suites::Suite;
 

@@ -147,12 +147,148 @@ pub(super) fn start(chain: &Chain, seeds: &[Seed]) -> PseudoTrajectory {
 }
 
 /// A chain being generated block by block.
-struct Live {
-    chain: usize,
+struct ChainState {
     traj: PseudoTrajectory,
     values: Vec<f32>,
     /// The futures predicted in the previous block (inputs of this block once `t >= H`).
     futures: Vec<Observation>,
+    finished: bool,
+}
+
+/// Step-wise generation: one block of H = [`CHUNK`] steps of every live chain per
+/// [`Generator::step`] call, so a caller (the browser page) can stream the trajectories as they grow
+/// and stop whenever it likes. [`generate`] is a loop over it. The generator owns its seeds and
+/// chains; the model is lent to each call.
+pub struct Generator {
+    cfg: GenerateConfig,
+    seeds: Vec<Seed>,
+    chains: Vec<Chain>,
+    states: Vec<ChainState>,
+    progress: GenerateProgress,
+    t0: usize,
+}
+
+impl Generator {
+    /// A generator of one pseudo-trajectory per chain; checks the inputs against `model` as
+    /// [`generate`] does.
+    pub fn new(
+        model: &dyn WorldActionModel,
+        cfg: GenerateConfig,
+        seeds: Vec<Seed>,
+        chains: Vec<Chain>,
+    ) -> Result<Generator> {
+        check_inputs(model, &cfg, &seeds, &chains)?;
+        let states = chains
+            .iter()
+            .map(|c| ChainState {
+                traj: start(c, &seeds),
+                values: Vec::new(),
+                futures: Vec::new(),
+                finished: false,
+            })
+            .collect();
+        let progress = GenerateProgress { finished: 0, total: chains.len(), steps: 0, rows: 0 };
+        Ok(Generator { cfg, seeds, chains, states, progress, t0: 0 })
+    }
+
+    /// Whether every chain has finished.
+    pub fn is_done(&self) -> bool {
+        self.progress.finished == self.progress.total
+    }
+
+    /// The first step of the next block.
+    pub fn next_step(&self) -> usize {
+        self.t0
+    }
+
+    /// Where the generation stands.
+    pub fn progress(&self) -> &GenerateProgress {
+        &self.progress
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &GenerateConfig {
+        &self.cfg
+    }
+
+    /// The chains, in order.
+    pub fn chains(&self) -> &[Chain] {
+        &self.chains
+    }
+
+    /// The seeds.
+    pub fn seeds(&self) -> &[Seed] {
+        &self.seeds
+    }
+
+    /// Chain `i`'s trajectory so far (complete once the chain has finished).
+    pub fn trajectory(&self, i: usize) -> Option<&PseudoTrajectory> {
+        self.states.get(i).map(|s| &s.traj)
+    }
+
+    /// Whether chain `i` has finished.
+    pub fn finished(&self, i: usize) -> bool {
+        self.states.get(i).is_some_and(|s| s.finished)
+    }
+
+    /// Generates the next block of every live chain; returns `false` (and does nothing) once every
+    /// chain has finished.
+    pub fn step(&mut self, model: &dyn WorldActionModel) -> Result<bool> {
+        if self.is_done() {
+            return Ok(false);
+        }
+        let (cfg, t0, chains) = (&self.cfg, self.t0, &self.chains);
+        let t1 = (t0 + CHUNK).min(cfg.t_max);
+        let live: Vec<usize> = (0..self.states.len()).filter(|&i| !self.states[i].finished).collect();
+        // Inputs of the block: seed frames for t < H, else the prediction made at t - H.
+        let inputs: Vec<Vec<Observation>> = live
+            .iter()
+            .map(|&i| {
+                if t0 < CHUNK {
+                    self.seeds[chains[i].seed].frames[t0..t1].to_vec()
+                } else {
+                    let mut f = std::mem::take(&mut self.states[i].futures);
+                    f.truncate(t1 - t0);
+                    f
+                }
+            })
+            .collect();
+        let rows: Vec<Row<'_>> = live
+            .iter()
+            .zip(&inputs)
+            .flat_map(|(&i, obs)| {
+                obs.iter().enumerate().flat_map(move |(j, o)| step_rows(cfg, &chains[i], t0 + j, o))
+            })
+            .collect();
+        let mut preds = predict(model, cfg, &rows)?.into_iter();
+        self.progress.rows += rows.len();
+        drop(rows);
+
+        for (i, obs) in live.into_iter().zip(inputs) {
+            let s = &mut self.states[i];
+            for o in obs {
+                let samples: Vec<Prediction> = preds.by_ref().take(self.cfg.best_of).collect();
+                if s.finished {
+                    continue;
+                }
+                let (future, stop) = record(&self.cfg, &mut s.traj, &mut s.values, o, best(samples));
+                s.futures.push(future);
+                self.progress.steps += 1;
+                s.finished = stop;
+            }
+            if s.finished {
+                s.futures.clear();
+                self.progress.finished += 1;
+            }
+        }
+        self.t0 = t1;
+        Ok(true)
+    }
+
+    /// The trajectories, in chain order (unfinished chains as far as they got).
+    pub fn into_trajectories(self) -> Vec<PseudoTrajectory> {
+        self.states.into_iter().map(|s| s.traj).collect()
+    }
 }
 
 /// Generates one pseudo-trajectory per chain, block-wise and batched (see the [module
@@ -164,64 +300,9 @@ pub fn generate(
     chains: &[Chain],
     on_progress: &mut dyn FnMut(&GenerateProgress),
 ) -> Result<Vec<PseudoTrajectory>> {
-    check_inputs(model, cfg, seeds, chains)?;
-    let mut done: Vec<Option<PseudoTrajectory>> = vec![None; chains.len()];
-    let mut live: Vec<Live> = chains
-        .iter()
-        .enumerate()
-        .map(|(i, c)| Live { chain: i, traj: start(c, seeds), values: Vec::new(), futures: Vec::new() })
-        .collect();
-    let mut progress = GenerateProgress { finished: 0, total: chains.len(), steps: 0, rows: 0 };
-    let mut t0 = 0;
-    while !live.is_empty() {
-        let t1 = (t0 + CHUNK).min(cfg.t_max);
-        // Inputs of the block: seed frames for t < H, else the prediction made at t - H.
-        let inputs: Vec<Vec<Observation>> = live
-            .iter_mut()
-            .map(|l| {
-                if t0 < CHUNK {
-                    seeds[chains[l.chain].seed].frames[t0..t1].to_vec()
-                } else {
-                    let mut f = std::mem::take(&mut l.futures);
-                    f.truncate(t1 - t0);
-                    f
-                }
-            })
-            .collect();
-        let rows: Vec<Row<'_>> = live
-            .iter()
-            .zip(&inputs)
-            .flat_map(|(l, obs)| {
-                obs.iter().enumerate().flat_map(move |(j, o)| step_rows(cfg, &chains[l.chain], t0 + j, o))
-            })
-            .collect();
-        let mut preds = predict(model, cfg, &rows)?.into_iter();
-        progress.rows += rows.len();
-        drop(rows);
-
-        let mut still = Vec::with_capacity(live.len());
-        for (mut l, obs) in live.into_iter().zip(inputs) {
-            let mut finished = false;
-            for o in obs {
-                let samples: Vec<Prediction> = preds.by_ref().take(cfg.best_of).collect();
-                if finished {
-                    continue;
-                }
-                let (future, stop) = record(cfg, &mut l.traj, &mut l.values, o, best(samples));
-                l.futures.push(future);
-                progress.steps += 1;
-                finished = stop;
-            }
-            if finished {
-                progress.finished += 1;
-                done[l.chain] = Some(l.traj);
-            } else {
-                still.push(l);
-            }
-        }
-        live = still;
-        on_progress(&progress);
-        t0 = t1;
+    let mut g = Generator::new(model, *cfg, seeds.to_vec(), chains.to_vec())?;
+    while g.step(model)? {
+        on_progress(g.progress());
     }
-    Ok(done.into_iter().map(|t| t.expect("every chain finishes by t_max")).collect())
+    Ok(g.into_trajectories())
 }

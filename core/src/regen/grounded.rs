@@ -157,21 +157,45 @@ fn mean(v: impl Iterator<Item = f64>) -> Option<f64> {
     (n > 0).then(|| s / n as f64)
 }
 
-/// Re-executes one trajectory (see the [module docs](self)).
-pub async fn ground_one(
-    suite: Suite,
-    tr: &PseudoTrajectory,
-    renderer: &mut Renderer,
-) -> Result<GroundedTrajectory> {
+/// A trajectory's actions re-executed in its grounding world: the world it ran in (left in the
+/// last state), the state before each step (what the imagined frame of that step should show), and
+/// the first step after which the previous task's goal held.
+pub struct Reexecution {
+    /// The world, in the state after the last action.
+    pub world: World,
+    /// Which world it is.
+    pub seeded_from: SeededFrom,
+    /// The state before each step, one per trajectory step.
+    pub states: Vec<SimState>,
+    /// The first step after which the goal held.
+    pub grounded_step: Option<usize>,
+}
+
+/// Re-executes `tr`'s actions in [`grounding_world`] without rendering.
+pub fn reexecute(suite: Suite, tr: &PseudoTrajectory) -> Result<Reexecution> {
     let prev = suite.task(TaskId(tr.task))?;
-    if let Some(s) = tr.steps.iter().find(|s| s.obs.agentview.width != renderer.res()) {
-        return Err(Error::InvalidArgument(format!(
-            "imagined frames of {0}x{0} pixels but the renderer draws {1}x{1}",
-            s.obs.agentview.width,
-            renderer.res()
-        )));
+    let (world, seeded_from) = grounding_world(suite, &prev, tr)?;
+    Ok(reexecute_in(world, seeded_from, &prev, tr))
+}
+
+/// The seed's own world: the seed task's scene at its init state, set to the seed's recorded
+/// simulator state (`None` when the seed does not record its init state).
+pub fn seed_world(suite: Suite, origin: &super::SeedOrigin) -> Result<Option<World>> {
+    let Some(init) = origin.init else { return Ok(None) };
+    let mut world = suite.task(TaskId(init.task))?.build_world(init);
+    if let Some(state) = &origin.state {
+        world.set_state(state);
     }
-    let (mut world, seeded_from) = grounding_world(suite, &prev, tr)?;
+    Ok(Some(world))
+}
+
+/// Re-executes `tr`'s actions in `world`, checking `prev`'s goal after every step.
+pub fn reexecute_in(
+    mut world: World,
+    seeded_from: SeededFrom,
+    prev: &Task,
+    tr: &PseudoTrajectory,
+) -> Reexecution {
     let mut states = Vec::with_capacity(tr.len());
     let mut grounded_step = None;
     for (t, s) in tr.steps.iter().enumerate() {
@@ -181,6 +205,23 @@ pub async fn ground_one(
             grounded_step = Some(t);
         }
     }
+    Reexecution { world, seeded_from, states, grounded_step }
+}
+
+/// Re-executes one trajectory (see the [module docs](self)).
+pub async fn ground_one(
+    suite: Suite,
+    tr: &PseudoTrajectory,
+    renderer: &mut Renderer,
+) -> Result<GroundedTrajectory> {
+    if let Some(s) = tr.steps.iter().find(|s| s.obs.agentview.width != renderer.res()) {
+        return Err(Error::InvalidArgument(format!(
+            "imagined frames of {0}x{0} pixels but the renderer draws {1}x{1}",
+            s.obs.agentview.width,
+            renderer.res()
+        )));
+    }
+    let Reexecution { mut world, seeded_from, states, grounded_step } = reexecute(suite, tr)?;
     let late = states.get(CHUNK..).unwrap_or(&[]);
     let frames = render_states(&mut world, late, renderer).await?;
     let imagined = tr.steps.iter().skip(CHUNK);

@@ -9,7 +9,8 @@
 //! as the last `window` values all exceed `threshold` and one of them reaches `reach` (paper: 3,
 //! 0.99, 1.0); the step that completes the window is part of the trajectory.
 //!
-//! - [`generate`]: block-wise and batched over all chains (the fast path);
+//! - [`generate`]: block-wise and batched over all chains (the fast path), a loop over
+//!   [`Generator::step`] (one block per call, for callers that stream or cancel);
 //! - [`generate_naive`]: the literal step-by-step loop, one chain at a time (the reference);
 //! - both give identical trajectories: the noise of sample `k` of step `t` of a chain comes from
 //!   [`step_seed`]`(base, task, replay, t, k)` only, through [`WorldActionModel::predict_rows`];
@@ -39,11 +40,12 @@ pub use config::{
     DEFAULT_MAX_BATCH, DEFAULT_REACH, DEFAULT_REPLAYS, DEFAULT_T_MAX, DEFAULT_THRESHOLD, DEFAULT_WINDOW,
     GenerateConfig, clean_value, terminates,
 };
-pub use generate::{GenerateProgress, generate};
+pub use generate::{GenerateProgress, Generator, generate};
 #[cfg(not(target_arch = "wasm32"))]
 pub use grounded::ground_blocking;
 pub use grounded::{
-    GroundedReport, GroundedTrajectory, SeededFrom, TaskGrounded, ground, ground_one, grounding_world, report,
+    GroundedReport, GroundedTrajectory, Reexecution, SeededFrom, TaskGrounded, ground, ground_one,
+    grounding_world, reexecute, reexecute_in, report, seed_world,
 };
 pub use naive::generate_naive;
 #[cfg(not(target_arch = "wasm32"))]

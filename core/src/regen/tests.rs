@@ -467,3 +467,32 @@ fn step_seeds_depend_on_every_coordinate() {
     assert_eq!(base, step_seed(0, 1, 2, 3, 0));
     assert_ne!(step_seed(0, 1, 2, 0, 0), step_seed(0, 2, 1, 0, 0));
 }
+
+#[test]
+fn the_step_wise_generator_streams_blocks_that_add_up_to_generate() {
+    let seeds = seeds(3);
+    let c = GenerateConfig { replays: 2, ..cfg(70) };
+    let model = Counter(random_value);
+    let chains = plan_chains(Suite::Goal, &[0, 2], c.replays, &seeds, SeedPolicy::Shared).unwrap();
+    let whole = generate(&model, &c, &seeds, &chains, &mut |_| {}).unwrap();
+    let mut g = Generator::new(&model, c, seeds.clone(), chains.clone()).unwrap();
+    let mut blocks = 0;
+    while !g.is_done() {
+        let before: Vec<usize> = (0..chains.len()).map(|i| g.trajectory(i).unwrap().len()).collect();
+        assert_eq!(g.next_step(), blocks * CHUNK);
+        assert!(g.step(&model).unwrap());
+        blocks += 1;
+        for (i, b) in before.iter().enumerate() {
+            let now = g.trajectory(i).unwrap().len();
+            // Each block adds at most H steps to a chain, and H to every chain still running.
+            assert!(now - b <= CHUNK, "chain {i}: {b} -> {now}");
+            if !g.finished(i) {
+                assert_eq!(now, blocks * CHUNK, "a live chain holds every step so far");
+            }
+        }
+        assert!(blocks <= 70_usize.div_ceil(CHUNK), "stops by t_max");
+    }
+    assert!(!g.step(&model).unwrap(), "a finished generator does nothing");
+    assert_eq!(g.progress().finished, chains.len());
+    assert_same(&g.into_trajectories(), &whole, "the step-wise generator equals generate");
+}

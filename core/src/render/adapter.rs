@@ -16,12 +16,23 @@ fn instance(backends: wgpu::Backends) -> wgpu::InstanceDescriptor {
     desc
 }
 
-/// Vulkan (or Metal/DX12) first, GL only when those give nothing; `WGPU_BACKEND` overrides.
+/// Which graphics backends a [`super::Renderer`] may use.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum BackendChoice {
+    /// The best one available (native: Vulkan/Metal/DX12, then GL; browser: WebGPU, then WebGL2).
+    #[default]
+    Any,
+    /// GL only (in the browser: WebGL2).
+    Gl,
+}
+
+/// Vulkan (or Metal/DX12) first, GL only when those give nothing; `WGPU_BACKEND` overrides `Any`.
 #[cfg(not(target_arch = "wasm32"))]
-pub(crate) async fn native_adapter() -> std::result::Result<wgpu::Adapter, String> {
-    let tries = match wgpu::Backends::from_env() {
-        Some(b) => vec![b],
-        None => vec![wgpu::Backends::PRIMARY, wgpu::Backends::SECONDARY],
+pub(crate) async fn native_adapter(choice: BackendChoice) -> std::result::Result<wgpu::Adapter, String> {
+    let tries = match (choice, wgpu::Backends::from_env()) {
+        (BackendChoice::Gl, _) => vec![wgpu::Backends::GL],
+        (BackendChoice::Any, Some(b)) => vec![b],
+        (BackendChoice::Any, None) => vec![wgpu::Backends::PRIMARY, wgpu::Backends::SECONDARY],
     };
     let mut last = String::from("no backend enabled");
     for backends in tries {
@@ -36,22 +47,25 @@ pub(crate) async fn native_adapter() -> std::result::Result<wgpu::Adapter, Strin
     Err(last)
 }
 
-/// WebGPU when the browser has it, else WebGL2 on a 1x1 off-screen canvas (WebGL2 needs a canvas to
-/// create an adapter; the surface keeps its context alive). WebGL fences auto-finish so that
-/// `device.poll` after a submission delivers the read-back callback.
+/// WebGPU when the browser has it (and `choice` allows it), else WebGL2 on a 1x1 off-screen canvas
+/// (WebGL2 needs a canvas to create an adapter; the surface keeps its context alive). WebGL fences
+/// auto-finish so that `device.poll` after a submission delivers the read-back callback.
 #[cfg(target_arch = "wasm32")]
-pub(crate) async fn web_adapter()
--> (std::result::Result<wgpu::Adapter, String>, Option<wgpu::Surface<'static>>) {
+pub(crate) async fn web_adapter(
+    choice: BackendChoice,
+) -> (std::result::Result<wgpu::Adapter, String>, Option<wgpu::Surface<'static>>) {
     let web = |backends| {
         let mut desc = instance(backends);
         desc.backend_options.gl.fence_behavior = wgpu::GlFenceBehavior::AutoFinish;
         desc
     };
-    let first = web(wgpu::Backends::BROWSER_WEBGPU | wgpu::Backends::GL);
-    let instance = wgpu::util::new_instance_with_webgpu_detection(first).await;
-    for fallback in [false, true] {
-        if let Ok(a) = instance.request_adapter(&adapter_options(fallback)).await {
-            return (Ok(a), None);
+    if choice == BackendChoice::Any {
+        let first = web(wgpu::Backends::BROWSER_WEBGPU | wgpu::Backends::GL);
+        let instance = wgpu::util::new_instance_with_webgpu_detection(first).await;
+        for fallback in [false, true] {
+            if let Ok(a) = instance.request_adapter(&adapter_options(fallback)).await {
+                return (Ok(a), None);
+            }
         }
     }
     // navigator.gpu may exist without a usable adapter: retry on a WebGL-only instance.

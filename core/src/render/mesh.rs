@@ -30,8 +30,6 @@ pub(crate) struct MeshRange {
     pub first_index: u32,
     /// Number of indices.
     pub index_count: u32,
-    /// Added to every index.
-    pub base_vertex: i32,
 }
 
 /// Mesh id of the unit cube [-1, 1]^3.
@@ -117,14 +115,14 @@ impl MeshLibrary {
         id
     }
 
+    /// Appends a mesh. Its indices are stored offset by the vertices before it (absolute), so a
+    /// draw needs no base vertex: WebGL2 has none (wgpu's `DownlevelFlags::BASE_VERTEX`).
     fn push(&mut self, vertices: &[Vertex], indices: &[u32]) -> usize {
-        self.ranges.push(MeshRange {
-            first_index: self.indices.len() as u32,
-            index_count: indices.len() as u32,
-            base_vertex: self.vertices.len() as i32,
-        });
+        self.ranges
+            .push(MeshRange { first_index: self.indices.len() as u32, index_count: indices.len() as u32 });
+        let base = self.vertices.len() as u32;
         self.vertices.extend_from_slice(vertices);
-        self.indices.extend_from_slice(indices);
+        self.indices.extend(indices.iter().map(|i| i + base));
         self.ranges.len() - 1
     }
 }

@@ -17,6 +17,7 @@ mod targets;
 #[cfg(all(test, not(target_arch = "wasm32")))]
 mod tests;
 
+pub use adapter::BackendChoice;
 #[cfg(not(target_arch = "wasm32"))]
 pub use observe::observe_blocking;
 pub use observe::{CameraPair, observe, render_pairs};

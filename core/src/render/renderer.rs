@@ -3,6 +3,7 @@
 use std::sync::{Arc, Mutex};
 
 use super::adapter;
+use super::adapter::BackendChoice;
 use super::batch::{Batch, Instance};
 use super::mesh::{MeshLibrary, Vertex};
 use super::oneshot;
@@ -60,20 +61,31 @@ impl Renderer {
     /// Picks any adapter, preferring hardware and falling back to a software one (lavapipe,
     /// llvmpipe); the `WGPU_BACKEND` environment variable can restrict the backends on native.
     pub async fn new(res: u32) -> Result<Renderer> {
+        Renderer::with_backend(res, BackendChoice::Any).await
+    }
+
+    /// [`Self::new`] restricted to `choice` (in the browser: WebGL2 only, say, to test the
+    /// fallback).
+    pub async fn with_backend(res: u32, choice: BackendChoice) -> Result<Renderer> {
         if !(MIN_RES..=MAX_RES).contains(&res) {
             return Err(Error::InvalidArgument(format!(
                 "render resolution {res} outside {MIN_RES}..={MAX_RES}"
             )));
         }
         #[cfg(not(target_arch = "wasm32"))]
-        let adapter = adapter::native_adapter().await;
+        let adapter = adapter::native_adapter(choice).await;
         #[cfg(target_arch = "wasm32")]
-        let (adapter, surface) = adapter::web_adapter().await;
+        let (adapter, surface) = adapter::web_adapter(choice).await;
         let adapter = adapter.map_err(|e| {
             Error::Render(format!("no graphics adapter (install Mesa lavapipe or llvmpipe?): {e}"))
         })?;
         let info = adapter.get_info();
-        let info = format!("{} ({})", info.name, info.backend);
+        // Browsers may hide the adapter's name (WebGPU does): then only the backend is shown.
+        let info = if info.name.is_empty() {
+            format!("({})", info.backend)
+        } else {
+            format!("{} ({})", info.name, info.backend)
+        };
         let limits = adapter.limits();
         if limits.max_texture_dimension_2d < res {
             let max = limits.max_texture_dimension_2d;
@@ -295,7 +307,7 @@ impl Renderer {
         for d in draws {
             let m = self.meshes.ranges[d.mesh];
             let indices = m.first_index..m.first_index + m.index_count;
-            pass.draw_indexed(indices, m.base_vertex, d.instances.clone());
+            pass.draw_indexed(indices, 0, d.instances.clone());
         }
         Ok(())
     }

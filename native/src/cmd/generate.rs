@@ -15,7 +15,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::Args;
-use regen_core::data::{Image, episode_to_bytes};
+use regen_core::data::{Image, episode_to_bytes, read_episode};
 use regen_core::regen::{
     GenerateConfig, GenerateSummary, GroundedReport, PseudoTrajectory, Seed, SeedPolicy,
     dagger_seeds_blocking, generate, ground_blocking, plan_chains,
@@ -42,8 +42,13 @@ pub struct GenerateArgs {
     prev_tasks: TaskList,
     /// Current-task demonstrations (a folder of episode MCAP files) whose first H frames seed the
     /// chains (not needed with --dagger).
-    #[arg(long, value_name = "DIR", required_unless_present = "dagger")]
+    #[arg(long, value_name = "DIR", required_unless_present_any = ["dagger", "seed_episode"])]
     current_data: Option<PathBuf>,
+    /// Seed every chain from this one episode's first H frames, whatever its source (a
+    /// demonstration, or an imagined trajectory downloaded from the browser page, whose first H
+    /// frames are its seed): regenerates that trajectory natively.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["current_data", "dagger"])]
+    seed_episode: Option<PathBuf>,
     /// Pseudo-trajectories per previous task (the paper's N).
     #[arg(long, default_value_t = 10, value_parser = parse_positive)]
     per_task: usize,
@@ -171,6 +176,10 @@ pub fn run(a: GenerateArgs, ui: &Ui) -> anyhow::Result<()> {
             }
             (seeds, SeedPolicy::OwnTask)
         }
+        _ if a.seed_episode.is_some() => {
+            let file = a.seed_episode.as_deref().unwrap_or(Path::new(""));
+            (vec![episode_seed(file, res)?], SeedPolicy::Shared)
+        }
         (Some(dir), _) => (current_seeds(&a, ui, dir, &prev, res)?, SeedPolicy::Shared),
         _ => return Err(BadInput("--current-data DIR is needed without --dagger".into()).into()),
     };
@@ -232,6 +241,22 @@ pub fn run(a: GenerateArgs, ui: &Ui) -> anyhow::Result<()> {
         grounded,
     };
     ui.result(&out, || print_human(ui, &out))
+}
+
+/// The seed of `--seed-episode`: the episode's first H frames, at the model's resolution.
+fn episode_seed(file: &Path, res: u32) -> anyhow::Result<Seed> {
+    let bytes = std::fs::read(file).map_err(|e| BadInput(format!("cannot read {}: {e}", file.display())))?;
+    let ep = read_episode(&bytes).map_err(|e| BadInput(format!("{}: {e}", file.display())))?;
+    let seed = Seed::from_episode(&ep).map_err(|e| BadInput(format!("{}: {e}", file.display())))?;
+    let w = seed.frames[0].agentview.width;
+    if w != res {
+        return Err(BadInput(format!(
+            "{} holds {w}x{w} frames but the model expects {res}x{res}",
+            file.display()
+        ))
+        .into());
+    }
+    Ok(seed)
 }
 
 /// Seeds from the successful demos of `--current-data` (every task of the suite found there).

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Builds the browser demo into web/dist/ (self-contained: serve it with any static server, e.g.
+# `python3 -m http.server -d web/dist 8080`): the wasm module (release, simd128 from
+# .cargo/config.toml), its wasm-bindgen JavaScript glue, the page, index.json and the shipped models.
+# Installs wasm-bindgen-cli at exactly the version in Cargo.lock when it is missing.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export CARGO_TERM_COLOR=never
+
+version=$(awk '$0 == "name = \"wasm-bindgen\"" { getline; gsub(/version = |"/, ""); print; exit }' Cargo.lock)
+if [ -z "$version" ]; then echo "build.sh: no wasm-bindgen in Cargo.lock" >&2; exit 2; fi
+if ! command -v wasm-bindgen >/dev/null || [ "$(wasm-bindgen --version | awk '{print $2}')" != "$version" ]; then
+  echo "build.sh: installing wasm-bindgen-cli $version" >&2
+  cargo install -q wasm-bindgen-cli --version "$version"
+fi
+rustup target list --installed 2>/dev/null | grep -q wasm32-unknown-unknown || rustup target add wasm32-unknown-unknown
+
+cargo build -q -p regen-web --target wasm32-unknown-unknown --release
+rm -rf web/dist.tmp
+mkdir -p web/dist.tmp/pkg web/dist.tmp/models
+wasm-bindgen --target web --no-typescript --out-dir web/dist.tmp/pkg \
+  target/wasm32-unknown-unknown/release/regen_web.wasm
+cp web/www/* web/dist.tmp/
+cargo run -q -p regen-web --example index -- models > web/dist.tmp/index.json
+cp models/*.safetensors models/*.json web/dist.tmp/models/
+rm -rf web/dist
+mv web/dist.tmp web/dist
+
+wasm=web/dist/pkg/regen_web_bg.wasm
+echo "build.sh: web/dist ready; wasm $(stat -c %s "$wasm") bytes ($(gzip -9 -c "$wasm" | wc -c) gzipped)"
