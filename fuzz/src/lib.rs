@@ -24,7 +24,7 @@ use rand::Rng;
 use regen_core::data::{
     Episode, EpisodeMeta, Image, NormStats, Observation, Source, Step, episode_to_bytes, read_episode,
 };
-use regen_core::wam::ops::seeded_var_builder;
+use regen_core::wam::seeded_var_builder;
 use regen_core::wam::tokenizer::ImageTokenizer;
 use regen_core::wam::{CandleWam, WamConfig};
 

@@ -125,7 +125,8 @@ pub struct WamConfig {
 /// A residual scale that brings a 16-step latent change of the `small` tokenizer to about unit
 /// size (its RMS is about 0.6 on the object demonstrations). The presets predict absolute latents:
 /// in the one-task ablation of `docs/wam-recipe.md` the residual target imagined 1.4 dB worse.
-pub const RESIDUAL_SCALE: f32 = 0.5;
+#[cfg(test)]
+pub(crate) const RESIDUAL_SCALE: f32 = 0.5;
 
 impl Default for WamConfig {
     fn default() -> Self {

@@ -4,38 +4,42 @@
 //! The trait speaks plain Rust types ([`Observation`], instructions as text) so that any model — the
 //! default candle WAM, a larger port, a remote server — can stand behind it.
 
-pub mod augment;
+pub(crate) mod augment;
 pub mod checkpoint;
-pub mod config;
-pub mod dit;
-pub mod ema;
-pub mod fused;
+pub(crate) mod config;
+pub(crate) mod dit;
+pub(crate) mod ema;
+pub(crate) mod fused;
 #[cfg(feature = "native")]
 pub mod load;
-pub mod lora;
-pub mod model;
-pub mod ops;
-pub mod optim;
-pub mod policy;
-pub mod samples;
-pub mod scenes;
+pub(crate) mod lora;
+pub(crate) mod model;
+pub(crate) mod ops;
+pub(crate) mod optim;
+pub(crate) mod policy;
+pub(crate) mod samples;
+pub(crate) mod scenes;
 #[cfg(test)]
 pub(crate) mod tests_model;
 #[cfg(test)]
 mod tests_tokenizer;
-pub mod text;
+pub(crate) mod text;
 pub mod tokenizer;
-pub mod value;
+pub(crate) mod value;
 
+pub use augment::AugmentConfig;
 pub use checkpoint::CheckpointConfig;
 pub use config::{FutureTarget, LossWeights, TimeSampling, TrainConfig, WamConfig};
+pub use dit::Condition;
 pub use ema::{Ema, EmaConfig};
 #[cfg(feature = "native")]
 pub use load::{RUN_MODEL, load_config, model_files};
 pub use lora::LoraConfig;
 pub use model::{CandleWam, FlowBatch, LossParts, TrainHook, Trainer};
+pub use ops::seeded_var_builder;
 pub use policy::{ActionChunk, Policy, act_by_predicting};
 pub use samples::{Batch, BatchSampler, SampleSet};
+pub use scenes::render_random_scenes;
 
 use serde::{Deserialize, Serialize};
 

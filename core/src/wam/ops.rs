@@ -2,7 +2,7 @@
 //!
 //! candle 0.11's `candle_nn::LayerNorm`, `candle_nn::ops::softmax_last_dim` and `rms_norm` are fused
 //! custom ops whose backward passes give no gradient to their inputs or affine parameters, so the
-//! WAM uses the compositions here instead. [`seeded_var_builder`] makes parameter initialisation
+//! WAM uses the compositions here instead (the affine scale and shift are applied by the callers). [`seeded_var_builder`] makes parameter initialisation
 //! reproducible (candle's CPU random generator cannot be seeded), and [`vars_without_grad`] checks
 //! that every trainable tensor receives a gradient.
 
@@ -10,7 +10,7 @@ use std::collections::HashMap;
 
 use candle_core::{D, DType, Device, Shape, Tensor, Var};
 use candle_nn::var_builder::SimpleBackend;
-use candle_nn::{Init, Module, VarBuilder, VarMap};
+use candle_nn::{Init, VarBuilder, VarMap};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -22,34 +22,6 @@ pub fn layer_norm(x: &Tensor, eps: f64) -> Result<Tensor> {
     let xc = x.broadcast_sub(&mean)?;
     let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
     Ok(xc.broadcast_div(&(var + eps)?.sqrt()?)?)
-}
-
-/// Layer normalisation over the last dimension followed by an optional per-feature scale and shift
-/// (each of shape `[last_dim]`).
-pub fn layer_norm_affine(
-    x: &Tensor,
-    weight: Option<&Tensor>,
-    bias: Option<&Tensor>,
-    eps: f64,
-) -> Result<Tensor> {
-    let mut y = layer_norm(x, eps)?;
-    if let Some(w) = weight {
-        y = y.broadcast_mul(w)?;
-    }
-    if let Some(b) = bias {
-        y = y.broadcast_add(b)?;
-    }
-    Ok(y)
-}
-
-/// Root-mean-square normalisation over the last dimension with an optional per-feature scale.
-pub fn rms_norm(x: &Tensor, weight: Option<&Tensor>, eps: f64) -> Result<Tensor> {
-    let ms = x.sqr()?.mean_keepdim(D::Minus1)?;
-    let y = x.broadcast_div(&(ms + eps)?.sqrt()?)?;
-    Ok(match weight {
-        Some(w) => y.broadcast_mul(w)?,
-        None => y,
-    })
 }
 
 /// Softmax over the last dimension: `exp(x - max) / sum(exp(x - max))` (the max is detached; it
@@ -92,51 +64,6 @@ pub fn mse(a: &Tensor, b: &Tensor) -> Result<Tensor> {
     Ok((a - b)?.sqr()?.mean_all()?)
 }
 
-/// Layer normalisation with a learned scale (initialised to 1) and shift (initialised to 0).
-#[derive(Clone, Debug)]
-pub struct LayerNorm {
-    weight: Tensor,
-    bias: Tensor,
-    eps: f64,
-}
-
-impl LayerNorm {
-    /// Creates the parameters `weight` and `bias` (shape `[dim]`) under `vb`.
-    pub fn new(dim: usize, eps: f64, vb: VarBuilder) -> Result<LayerNorm> {
-        let weight = vb.get_with_hints(dim, "weight", Init::Const(1.0))?;
-        let bias = vb.get_with_hints(dim, "bias", Init::Const(0.0))?;
-        Ok(LayerNorm { weight, bias, eps })
-    }
-}
-
-impl Module for LayerNorm {
-    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        layer_norm_affine(x, Some(&self.weight), Some(&self.bias), self.eps)
-            .map_err(|e| candle_core::Error::Msg(e.to_string()))
-    }
-}
-
-/// RMS normalisation with a learned scale (initialised to 1).
-#[derive(Clone, Debug)]
-pub struct RmsNorm {
-    weight: Tensor,
-    eps: f64,
-}
-
-impl RmsNorm {
-    /// Creates the parameter `weight` (shape `[dim]`) under `vb`.
-    pub fn new(dim: usize, eps: f64, vb: VarBuilder) -> Result<RmsNorm> {
-        let weight = vb.get_with_hints(dim, "weight", Init::Const(1.0))?;
-        Ok(RmsNorm { weight, eps })
-    }
-}
-
-impl Module for RmsNorm {
-    fn forward(&self, x: &Tensor) -> candle_core::Result<Tensor> {
-        rms_norm(x, Some(&self.weight), self.eps).map_err(|e| candle_core::Error::Msg(e.to_string()))
-    }
-}
-
 /// A [`VarBuilder`] whose new variables go into `varmap` (as `VarBuilder::from_varmap`), but are
 /// initialised from a generator seeded by `seed` and the variable's full name, so initial weights
 /// are reproducible and independent of creation order. Existing variables of `varmap` are reused.
@@ -145,7 +72,11 @@ pub fn seeded_var_builder(varmap: &VarMap, seed: u64, dtype: DType, device: &Dev
 }
 
 /// Names of the variables of `varmap` that `grads` holds no gradient for, or only a zero gradient.
-pub fn vars_without_grad(varmap: &VarMap, grads: &candle_core::backprop::GradStore) -> Result<Vec<String>> {
+#[cfg(test)]
+pub(crate) fn vars_without_grad(
+    varmap: &VarMap,
+    grads: &candle_core::backprop::GradStore,
+) -> Result<Vec<String>> {
     let data = varmap.data().lock().map_err(|_| Error::Model("variable map lock poisoned".into()))?;
     let mut missing = Vec::new();
     for (name, var) in data.iter() {
@@ -258,15 +189,10 @@ mod tests {
         let x = input(&dev);
         let w = Tensor::new(&[1.5f32, 0.5, -1.0, 2.0, 1.0], &dev).unwrap();
         let b = Tensor::new(&[0.1f32, 0.2, 0.3, 0.4, 0.5], &dev).unwrap();
-        let ours = layer_norm_affine(&x, Some(&w), Some(&b), 1e-5).unwrap();
+        let ours = layer_norm(&x, 1e-5).unwrap().broadcast_mul(&w).unwrap().broadcast_add(&b).unwrap();
         let theirs = candle_nn::ops::layer_norm(&x, &w, &b, 1e-5).unwrap();
         assert!(close(&ours, &theirs, 1e-4));
         assert!(close(&softmax_last_dim(&x).unwrap(), &candle_nn::ops::softmax_last_dim(&x).unwrap(), 1e-6));
-        assert!(close(
-            &rms_norm(&x, Some(&w), 1e-5).unwrap(),
-            &candle_nn::ops::rms_norm(&x, &w, 1e-5).unwrap(),
-            1e-4
-        ));
         let s = silu(&x).unwrap().to_vec2::<f32>().unwrap();
         assert!((s[0][2] - 2.0 / (1.0 + (-2.0f32).exp())).abs() < 1e-5);
         let m: f32 = mse(&x, &x.zeros_like().unwrap()).unwrap().to_scalar().unwrap();
@@ -278,12 +204,13 @@ mod tests {
         let dev = Device::Cpu;
         let varmap = VarMap::new();
         let vb = seeded_var_builder(&varmap, 3, DType::F32, &dev);
-        let ln = LayerNorm::new(5, 1e-5, vb.pp("ln")).unwrap();
-        let rms = RmsNorm::new(5, 1e-5, vb.pp("rms")).unwrap();
+        let w = vb.get_with_hints(5, "ln.weight", Init::Const(1.0)).unwrap();
+        let b = vb.get_with_hints(5, "ln.bias", Init::Const(0.0)).unwrap();
         let x = Var::from_tensor(&input(&dev)).unwrap();
         let target = Tensor::new(&[[1f32, 0., 0., 2., 1.], [0., 1., 3., 0., -1.]], &dev).unwrap();
-        let y = ln.forward(x.as_tensor()).unwrap();
-        let y = (softmax_last_dim(&y).unwrap() + rms.forward(x.as_tensor()).unwrap()).unwrap();
+        let y =
+            layer_norm(x.as_tensor(), 1e-5).unwrap().broadcast_mul(&w).unwrap().broadcast_add(&b).unwrap();
+        let y = softmax_last_dim(&y).unwrap();
         let y = (silu(&y).unwrap() + layer_norm(x.as_tensor(), 1e-5).unwrap()).unwrap();
         let grads = mse(&y, &target).unwrap().backward().unwrap();
         assert!(vars_without_grad(&varmap, &grads).unwrap().is_empty());
@@ -305,7 +232,7 @@ mod tests {
         let f = |x: &Tensor| -> Tensor {
             let y = (softmax_last_dim(x).unwrap() * 3.0).unwrap();
             let y = layer_norm(&(y + x).unwrap(), 1e-5).unwrap();
-            (rms_norm(&y, None, 1e-5).unwrap() * &t).unwrap().sum_all().unwrap()
+            (silu(&y).unwrap() * &t).unwrap().sum_all().unwrap()
         };
         let x = Var::from_tensor(&Tensor::from_vec(x0.clone(), (2, 4), &dev).unwrap()).unwrap();
         let g = f(x.as_tensor()).backward().unwrap().get(x.as_tensor()).unwrap().flatten_all().unwrap();

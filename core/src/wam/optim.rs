@@ -77,11 +77,6 @@ impl AdamW {
         self.step
     }
 
-    /// One update from `grads`; variables without a gradient are left alone.
-    pub fn step(&mut self, grads: &GradStore) -> Result<()> {
-        self.step_scaled(grads, 1.0)
-    }
-
     /// One update from `grads` multiplied by `grad_scale` (global-norm clipping folds in here, so
     /// the gradients are not rewritten first); variables without a gradient are left alone.
     pub fn step_scaled(&mut self, grads: &GradStore, grad_scale: f64) -> Result<()> {

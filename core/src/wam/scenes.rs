@@ -69,7 +69,8 @@ fn drive(suite: Suite, seed: u64, index: usize) -> Result<(RandomScene, World)> 
 }
 
 /// `count` random scenes of `suite` for `seed` (deterministic; no renderer needed).
-pub fn random_scene_states(suite: Suite, count: usize, seed: u64) -> Result<Vec<RandomScene>> {
+#[cfg(test)]
+pub(crate) fn random_scene_states(suite: Suite, count: usize, seed: u64) -> Result<Vec<RandomScene>> {
     (0..count).map(|i| drive(suite, seed, i).map(|(s, _)| s)).collect()
 }
 

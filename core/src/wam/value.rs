@@ -31,7 +31,8 @@ pub fn value_target(t: usize, len: usize, success: bool, horizon: usize, gamma: 
 }
 
 /// Value targets of every step of an episode of `len` steps.
-pub fn value_targets(len: usize, success: bool, horizon: usize, gamma: f32) -> Vec<f32> {
+#[cfg(test)]
+pub(crate) fn value_targets(len: usize, success: bool, horizon: usize, gamma: f32) -> Vec<f32> {
     (0..len).map(|t| value_target(t, len, success, horizon, gamma)).collect()
 }
 

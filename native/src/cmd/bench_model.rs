@@ -11,7 +11,7 @@ use clap::Args;
 use regen_core::data::{Episode, NormStats, Observation};
 use regen_core::render::Renderer;
 use regen_core::suites::{Split, Suite, TaskId, run_expert};
-use regen_core::wam::ops::seeded_var_builder;
+use regen_core::wam::seeded_var_builder;
 use regen_core::wam::tokenizer::ImageTokenizer;
 use regen_core::wam::{CandleWam, PredictOptions, TrainConfig, Trainer, WamConfig, WorldActionModel};
 use serde::Serialize;

@@ -19,8 +19,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use regen_core::data::{Episode, Observation};
 use regen_core::rng::gaussian;
+use regen_core::wam::Condition;
 use regen_core::wam::FlowBatch;
-use regen_core::wam::dit::Condition;
 use regen_core::wam::tokenizer::images_to_tensor;
 
 use crate::args::parse_positive;

@@ -16,7 +16,7 @@ use regen_core::render::Renderer;
 use regen_core::suites::Suite;
 use regen_core::wam::WamConfig;
 use regen_core::wam::checkpoint::tokenizer_to_bytes;
-use regen_core::wam::scenes::render_random_scenes;
+use regen_core::wam::render_random_scenes;
 use regen_core::wam::tokenizer::{ImageTokenizer, TokenizerConfig, TokenizerReport, train_tokenizer};
 use serde::Serialize;
 

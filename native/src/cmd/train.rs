@@ -26,7 +26,7 @@ use candle_core::{Device, Tensor};
 use clap::Args;
 use regen_core::data::{Episode, NormMode, NormStats};
 use regen_core::suites::Suite;
-use regen_core::wam::augment::AugmentConfig;
+use regen_core::wam::AugmentConfig;
 use regen_core::wam::checkpoint::tokenizer_from_bytes;
 use regen_core::wam::{
     CandleWam, FutureTarget, LossParts, LossWeights, SampleSet, TimeSampling, TrainConfig, Trainer, WamConfig,

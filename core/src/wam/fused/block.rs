@@ -73,11 +73,6 @@ impl Packing {
     pub fn len(&self) -> usize {
         self.fc2_b.end
     }
-
-    /// Always false.
-    pub fn is_empty(&self) -> bool {
-        false
-    }
 }
 
 /// The activations the backward pass reads (`probs`: every head's attention probabilities, or

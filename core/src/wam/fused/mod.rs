@@ -31,7 +31,9 @@ use candle_core::{CpuStorage, Layout, Storage, StorageRef, Tensor};
 use crate::error::Result;
 
 pub use adamw::{AdamWStep, adamw, sum_squares};
-pub use block::{BlockShape, Packing, block};
+#[cfg(test)]
+use block::Packing;
+pub use block::{BlockShape, block};
 
 /// Joint multi-head softmax attention over the packed projection `qkv` `[B, S, 3d]` (queries, keys
 /// then values; head `h` uses features `h*dh..(h+1)*dh` of each): `[B, S, d]`, heads concatenated,
