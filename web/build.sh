@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Builds the browser demo into web/dist/ (self-contained: serve it with any static server, e.g.
-# `python3 -m http.server -d web/dist 8080`): the wasm module (release, simd128 from
+# `python3 -m http.server -d web/dist 8080`): the wasm module (profile `web`: fat LTO; simd128 from
 # .cargo/config.toml), its wasm-bindgen JavaScript glue, the page, index.json and the shipped models.
 # Installs wasm-bindgen-cli at exactly the version in Cargo.lock when it is missing.
 set -euo pipefail
@@ -15,11 +15,11 @@ if ! command -v wasm-bindgen >/dev/null || [ "$(wasm-bindgen --version | awk '{p
 fi
 rustup target list --installed 2>/dev/null | grep -q wasm32-unknown-unknown || rustup target add wasm32-unknown-unknown
 
-cargo build -q -p regen-web --target wasm32-unknown-unknown --release
+cargo build -q -p regen-web --target wasm32-unknown-unknown --profile web
 rm -rf web/dist.tmp
 mkdir -p web/dist.tmp/pkg web/dist.tmp/models
-wasm-bindgen --target web --no-typescript --out-dir web/dist.tmp/pkg \
-  target/wasm32-unknown-unknown/release/regen_web.wasm
+wasm-bindgen --target web --no-typescript --remove-name-section --remove-producers-section --out-dir web/dist.tmp/pkg \
+  target/wasm32-unknown-unknown/web/regen_web.wasm
 cp web/www/* web/dist.tmp/
 cargo run -q -p regen-web --example index -- models > web/dist.tmp/index.json
 cp models/*.safetensors models/*.json web/dist.tmp/models/

@@ -8,4 +8,4 @@ web/build.sh
 export REGEN_BIN="${REGEN_BIN:-$PWD/target/debug/regen}"
 [ -x "$REGEN_BIN" ] || cargo build -q -p regen-native
 cd web
-exec node --test --test-reporter=spec tests/
+exec node --test --test-reporter=spec tests/browser.test.mjs

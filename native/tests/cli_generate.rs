@@ -104,6 +104,51 @@ fn generates_pseudo_episodes_filmstrips_and_a_grounded_summary() {
     let again = json_ok(&args);
     assert_eq!(again["tasks"], r["tasks"]);
     assert_eq!(again["grounded"]["trajectories"], r["grounded"]["trajectories"]);
+
+    // A pseudo episode's first H frames are its seed: --seed-episode regenerates it (to rounding:
+    // the rows per model call differ in the last block, which changes the GEMM's sums by ~1e-7).
+    let first = out.join("goal/task0/pseudo000.mcap");
+    let re_out = dir.path().join("regenerated");
+    let (f, o) = (first.to_str().unwrap(), re_out.to_str().unwrap());
+    let re = json_ok(&[
+        "--json",
+        "generate",
+        "--model",
+        model,
+        "--suite",
+        "goal",
+        "--prev-tasks",
+        "0",
+        "--seed-episode",
+        f,
+        "--per-task",
+        "1",
+        "--t-max",
+        "20",
+        "--stage",
+        "3",
+        "--out",
+        o,
+    ]);
+    assert_eq!(re["seeds"], 1, "{re}");
+    let a = read_episode(&fs::read(&first).unwrap()).unwrap();
+    let b = read_episode(&fs::read(re_out.join("goal/task0/pseudo000.mcap")).unwrap()).unwrap();
+    assert_eq!(a.steps.len(), b.steps.len(), "{re}");
+    for (t, (x, y)) in a.steps.iter().zip(&b.steps).enumerate() {
+        let close = |p: f32, q: f32| (p - q).abs() <= 1e-5;
+        assert!(x.action.iter().zip(&y.action).all(|(p, q)| close(*p, *q)), "step {t}");
+        assert!(close(x.value.unwrap(), y.value.unwrap()), "step {t}");
+        if t < regen_core::wam::CHUNK {
+            assert!(x.obs == y.obs, "step {t}: the same seed frame");
+        }
+    }
+    let both = ["generate", "--model", model, "--suite", "goal", "--prev-tasks", "0", "--out", o];
+    let line = assert_fails(
+        &[&both[..], &["--seed-episode", f, "--current-data", data.to_str().unwrap()]].concat(),
+        2,
+    );
+    assert!(line.contains("cannot be used with"), "{line}");
+    assert_fails(&[&both[..], &["--seed-episode", "/nonexistent/regen.mcap"]].concat(), 2);
 }
 
 #[test]

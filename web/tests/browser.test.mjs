@@ -116,3 +116,22 @@ test('WebGPU is tried, and the page reports the backend it used', async () => {
   checkRun(demo);
   await page.close();
 });
+
+test('a model picked with "load your own model" runs after a click', async () => {
+  const page = await browser.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(e.message));
+  await page.goto(`${base}index.html?suite=goal&tmax=20`);
+  await page.waitForFunction(() => window.regenDemo?.state === 'ready', null, { timeout: 60_000 });
+  await page.setInputFiles('#own', [join(ROOT, 'models/goal_base.safetensors'), join(ROOT, 'models/goal_base.json')]);
+  await page.waitForFunction(() => document.getElementById('model').value === '__own', null, { timeout: 30_000 });
+  await page.selectOption('#task', '3');
+  await page.click('#run');
+  await page.waitForFunction(() => ['done', 'error'].includes(window.regenDemo.state), null, { timeout: 240_000 });
+  const demo = await page.evaluate(() => window.regenDemo);
+  assert.equal(demo.state, 'done', demo.error);
+  assert.ok(demo.steps >= 3 && demo.steps <= 20, `${demo.steps} steps`);
+  assert.equal(demo.grounded.sameScene, true, 'goal tasks share one scene');
+  assert.deepEqual(errors, []);
+  await page.close();
+});

@@ -7,8 +7,8 @@ const H = 16;
 
 const demo = {
   state: 'loading', error: null, backend: null, simd: null, steps: 0, values: [], stop: null,
-  grounded: null, imaginedStepsPerS: null, firstBlockSeconds: null, firstActions: null,
-  seedSeconds: null, groundedStepsPerS: null,
+  grounded: null, imaginedStepsPerS: null, firstBlockSeconds: null, firstBlockSinceLoad: null,
+  firstActions: null, seedSeconds: null, groundedStepsPerS: null,
 };
 window.regenDemo = demo;
 
@@ -220,7 +220,10 @@ worker.onmessage = (e) => {
       imagined.push(...splitFrames(msg.frames, count));
       demo.steps = msg.status.steps; demo.values = msg.status.values; demo.firstActions = msg.status.firstActions;
       demo.imaginedStepsPerS = msg.status.steps / Math.max(msg.genSeconds, 1e-9);
-      if (demo.firstBlockSeconds === null) demo.firstBlockSeconds = (performance.now() - runStarted) / 1000;
+      if (demo.firstBlockSeconds === null) {
+        demo.firstBlockSeconds = (performance.now() - runStarted) / 1000;
+        demo.firstBlockSinceLoad = performance.now() / 1000;
+      }
       setScrubber(); show(imagined.length - 1); statusLine();
       break;
     }
@@ -288,6 +291,9 @@ async function main() {
   const set = (id, key) => { if (params.get(key) !== null) $(id).value = params.get(key); };
   set('task', 'task'); set('current', 'current'); set('seedKind', 'seed'); set('init', 'init'); set('tmax', 'tmax');
   set('temp', 'temperature'); set('flow', 'flow'); set('noiseSeed', 'noise');
+  const seedKindShown = () => { $('currentLabel').style.display = $('seedKind').value === 'dagger' ? 'none' : ''; };
+  $('seedKind').onchange = seedKindShown;
+  seedKindShown();
   $('suite').onchange = fillModels;
   $('model').onchange = fillTasks;
   $('run').onclick = start;
