@@ -7,12 +7,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TERM_COLOR=never
 
-version=$(awk '$0 == "name = \"wasm-bindgen\"" { getline; gsub(/version = |"/, ""); print; exit }' Cargo.lock)
-if [ -z "$version" ]; then echo "build.sh: no wasm-bindgen in Cargo.lock" >&2; exit 2; fi
-if ! command -v wasm-bindgen >/dev/null || [ "$(wasm-bindgen --version | awk '{print $2}')" != "$version" ]; then
-  echo "build.sh: installing wasm-bindgen-cli $version" >&2
-  cargo install -q wasm-bindgen-cli --version "$version"
-fi
+web/wasm-bindgen.sh
 rustup target list --installed 2>/dev/null | grep -q wasm32-unknown-unknown || rustup target add wasm32-unknown-unknown
 
 cargo build -q -p regen-web --target wasm32-unknown-unknown --profile web
@@ -21,7 +16,19 @@ mkdir -p web/dist.tmp/pkg web/dist.tmp/models
 wasm-bindgen --target web --no-typescript --remove-name-section --remove-producers-section --out-dir web/dist.tmp/pkg \
   target/wasm32-unknown-unknown/web/regen_web.wasm
 cp web/www/* web/dist.tmp/
-cargo run -q -p regen-web --example index -- models > web/dist.tmp/index.json
+# index.json: the model pairs under models/ (the page adds their suites and tasks, regen_web::catalog).
+{
+  printf '{"models": ['
+  sep=''
+  for w in models/*.safetensors; do
+    name=$(basename "$w" .safetensors)
+    [ -f "models/$name.json" ] || continue
+    printf '%s\n  {"name": "%s", "weights": "models/%s.safetensors", "config": "models/%s.json", "bytes": %s}' \
+      "$sep" "$name" "$name" "$name" "$(stat -c %s "$w")"
+    sep=','
+  done
+  printf '\n]}\n'
+} > web/dist.tmp/index.json
 cp models/*.safetensors models/*.json web/dist.tmp/models/
 rm -rf web/dist
 mv web/dist.tmp web/dist

@@ -7,13 +7,17 @@
 //! `web/build.sh` writes the servable `web/dist/`.
 //!
 //! ```
-//! use regen_web::session::RunSettings;
+//! use regen_web::{catalog, model_tasks, session::RunSettings};
 //! let goal = regen_web::instructions("goal").unwrap();
 //! assert_eq!(goal[7], "Turn on the stove.");
 //! assert!(regen_web::instructions("nope").is_err());
 //! let s = RunSettings::defaults("object".parse().unwrap());
 //! assert_eq!((s.task, s.current, s.t_max), (0, 6, 48));
 //! assert!(s.validate().is_ok());
+//! assert_eq!(model_tasks("kitchen_t1").unwrap().1, vec![0]);
+//! let c = catalog(r#"{"models": [{"name": "goal_base"}, {"name": "notes"}]}"#).unwrap();
+//! assert_eq!(c["models"].as_array().unwrap().len(), 1);
+//! assert_eq!(c["models"][0]["trained"], serde_json::json!([0, 1, 2, 3, 4, 5]));
 //! ```
 
 pub mod session;
@@ -31,4 +35,44 @@ pub fn suites() -> Vec<&'static str> {
 pub fn instructions(suite: &str) -> Result<Vec<&'static str>, String> {
     let suite: Suite = suite.parse().map_err(|e: regen_core::Error| e.to_string())?;
     Ok(suite.instructions().to_vec())
+}
+
+/// The suite and the trained tasks a shipped model's name stands for, by the convention of
+/// `models/`: `<suite>_base` was trained on the suite's base tasks, `<suite>_t<k>` on its first `k`
+/// tasks. `None` for another name.
+pub fn model_tasks(name: &str) -> Option<(Suite, Vec<usize>)> {
+    let (suite, tag) = name.split_once('_')?;
+    let suite: Suite = suite.parse().ok()?;
+    let k = match tag {
+        "base" => suite.num_base_tasks(),
+        t => t.strip_prefix('t')?.parse::<usize>().ok()?.min(suite.num_tasks()),
+    };
+    Some((suite, (0..k).collect()))
+}
+
+/// What the page's pickers list: every suite with its instructions and base-task count, and the
+/// models of `index` (`{"models": [{"name": ..., ...}]}`, written by `web/build.sh`) whose names
+/// follow [`model_tasks`]'s convention, each with its `suite` and `trained` tasks added.
+pub fn catalog(index: &str) -> Result<serde_json::Value, String> {
+    let index: serde_json::Value = serde_json::from_str(index).map_err(|e| format!("index.json: {e}"))?;
+    let listed = index["models"].as_array().ok_or("index.json: no \"models\" list")?;
+    let models: Vec<serde_json::Value> = listed
+        .iter()
+        .filter_map(|m| {
+            let (suite, trained) = model_tasks(m["name"].as_str()?)?;
+            let mut m = m.clone();
+            m["suite"] = suite.name().into();
+            m["trained"] = trained.into();
+            Some(m)
+        })
+        .collect();
+    let suites: serde_json::Map<String, serde_json::Value> = Suite::ALL
+        .iter()
+        .map(|s| {
+            let info =
+                serde_json::json!({ "instructions": s.instructions(), "baseTasks": s.num_base_tasks() });
+            (s.name().to_string(), info)
+        })
+        .collect();
+    Ok(serde_json::json!({ "suites": suites, "models": models }))
 }

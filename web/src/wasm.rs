@@ -49,6 +49,12 @@ fn renderer_of(state: &Rc<RefCell<State>>) -> Result<Renderer, JsError> {
     state.borrow_mut().renderer.take().ok_or_else(|| js("the renderer is busy or missing"))
 }
 
+/// The pickers' catalog of `index` (the JSON of `index.json`): see [`crate::catalog`].
+#[wasm_bindgen]
+pub fn catalog(index: &str) -> Result<String, JsError> {
+    crate::catalog(index).map(|c| c.to_string()).map_err(js)
+}
+
 #[wasm_bindgen]
 impl Demo {
     /// Opens the renderer at `res` pixels: WebGPU when the browser has an adapter, else WebGL2

@@ -208,6 +208,7 @@ function start() {
 worker.onmessage = (e) => {
   const msg = e.data;
   switch (msg.type) {
+    case 'catalog': index = msg.catalog; setupPickers(); break;
     case 'ready':
       demo.backend = msg.backend; demo.simd = msg.simd;
       setState('ready');
@@ -279,10 +280,8 @@ async function loadOwn(files) {
   setState(demo.state === 'error' ? 'ready' : demo.state);
 }
 
-async function main() {
-  try {
-    index = await (await fetch('index.json')).json();
-  } catch (err) { setState('error', `cannot read index.json: ${err.message}`); return; }
+// The pickers, once the worker has turned index.json into the catalog (regen_web::catalog).
+function setupPickers() {
   const suites = Object.keys(index.suites).filter((s) => modelsOf(s).length > 0);
   fillSelect($('suite'), suites.map((s) => [s, s]), params.get('suite') || suites[0]);
   fillModels();
@@ -306,7 +305,16 @@ async function main() {
     mcapWanted = `${s.suite}_task${s.task}_${s.seed}_init${s.init}.mcap`;
     call({ type: 'mcap' });
   };
-  call({ type: 'init', res, webgl2Only: params.get('backend') === 'webgl2' });
+}
+
+async function main() {
+  let text;
+  try {
+    const res = await fetch('index.json');
+    if (!res.ok) throw new Error(`HTTP ${res.status}`);
+    text = await res.text();
+  } catch (err) { setState('error', `cannot read index.json: ${err.message}`); return; }
+  call({ type: 'init', index: text, res, webgl2Only: params.get('backend') === 'webgl2' });
 }
 
 main();

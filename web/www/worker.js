@@ -1,7 +1,7 @@
 // The demo's Web Worker: the WAM, the simulator and the renderer run here (wasm), so the page never
-// freezes. Messages in: init, load, run, cancel, mcap. Messages out: ready, loaded, seeded, block,
-// grounded, done, mcap, error.
-import init, { Demo } from './pkg/regen_web.js';
+// freezes. Messages in: init, load, run, cancel, mcap. Messages out: catalog, ready, loaded, seeded,
+// block, grounded, done, mcap, error.
+import init, { Demo, catalog } from './pkg/regen_web.js';
 
 const CACHE = 'regen-models-v1';
 let demo = null;
@@ -69,6 +69,7 @@ async function run(settings) {
 const handlers = {
   async init(msg) {
     await init();
+    post({ type: 'catalog', catalog: JSON.parse(catalog(msg.index)) });
     demo = await Demo.create(msg.res || 64, Boolean(msg.webgl2Only));
     post({ type: 'ready', backend: demo.backend(), simd: Demo.simd() });
   },
