@@ -3,8 +3,9 @@
 //!
 //! The WAM is prompted with each previous task's instruction and seeded with the first H frames of
 //! the current-task demonstrations under `--current-data` (chain `c` of `--per-task` x tasks uses
-//! demo `c mod #demos`, in path order), or with `--dagger` with rendered initial scenes of the
-//! previous task itself (train init states `0..per-task`). Generation is block-wise and batched
+//! demo `c mod #demos`, in path order), with `--dagger` with rendered initial scenes of the
+//! previous task itself (train init states `0..per-task`), or with `--seed-episode` with one
+//! episode's first H frames (a browser-demo download regenerates this way). Generation is block-wise and batched
 //! (`--batch` rows per model call). Writes, atomically, `OUT/<suite>/task<k>/pseudo<nnn>.mcap` (one
 //! `pseudo` episode per trajectory, with values) and `pseudo<nnn>.png` (a filmstrip: agentview every
 //! `--every` steps side by side, the wrist row under it). `--ground` re-executes every trajectory in
