@@ -7,10 +7,9 @@
 use regen_core::data::{Image, episode_to_bytes, psnr};
 use regen_core::regen::{
     GenerateConfig, Generator, PseudoTrajectory, Seed, SeedPolicy, SeededFrom, dagger_seeds, plan_chains,
-    reexecute, reexecute_in, seed_world,
+    reexecute, reexecute_in, same_scene, seed_world,
 };
 use regen_core::render::Renderer;
-use regen_core::sim::World;
 use regen_core::suites::{Split, Suite, TRAIN_INITS, TaskId, render_states, run_expert};
 use regen_core::wam::{CHUNK, PredictOptions, WorldActionModel};
 use regen_core::{Error, Result};
@@ -208,12 +207,12 @@ impl Session {
         let tr = self.trajectory();
         let suite = self.settings.suite;
         let prev = suite.task(TaskId(tr.task))?;
-        let prev_scene = names(&prev.build_world(suite.init_state(TaskId(tr.task), Split::Train, 0)?));
+        let prev_world = prev.build_world(suite.init_state(TaskId(tr.task), Split::Train, 0)?);
         let mut re = match seed_world(suite, &tr.seed)? {
             Some(world) => reexecute_in(world, SeededFrom::Seed, &prev, tr),
             None => reexecute(suite, tr)?,
         };
-        let same_scene = names(&re.world) == prev_scene;
+        let same_scene = same_scene(&re.world, &prev_world);
         let frames = render_states(&mut re.world, &re.states, renderer).await?;
         let psnr_per_step = tr
             .steps
@@ -255,13 +254,6 @@ pub struct Grounded {
     pub same_scene: bool,
 }
 
-/// Sorted body names of a world (what its scene holds).
-fn names(w: &World) -> Vec<String> {
-    let mut v: Vec<String> = w.bodies().iter().map(|b| b.name.clone()).collect();
-    v.sort();
-    v
-}
-
 impl Grounded {
     /// Mean PSNR of the imagined steps (`t >= H`), when there are any.
     pub fn imagined_psnr(&self) -> Option<f32> {
@@ -280,9 +272,19 @@ pub fn frames_rgb<'a>(frames: impl Iterator<Item = (&'a Image, &'a Image)>) -> V
     out
 }
 
+/// `from..to` clamped to `0..len` (empty when `from >= to`).
+fn window(len: usize, from: usize, to: usize) -> std::ops::Range<usize> {
+    let to = to.min(len);
+    from.min(to)..to
+}
+
 /// The imagined input frames of steps `from..to` of a trajectory (see [`frames_rgb`]).
 pub fn imagined_rgb(tr: &PseudoTrajectory, from: usize, to: usize) -> Vec<u8> {
-    let to = to.min(tr.len());
-    let steps = tr.steps.get(from.min(to)..to).unwrap_or(&[]);
-    frames_rgb(steps.iter().map(|s: &regen_core::regen::PseudoStep| (&s.obs.agentview, &s.obs.wrist)))
+    let steps = &tr.steps[window(tr.len(), from, to)];
+    frames_rgb(steps.iter().map(|s| (&s.obs.agentview, &s.obs.wrist)))
+}
+
+/// The grounded frames of steps `from..to` (see [`frames_rgb`]).
+pub fn grounded_rgb(g: &Grounded, from: usize, to: usize) -> Vec<u8> {
+    frames_rgb(g.frames[window(g.frames.len(), from, to)].iter().map(|(a, w)| (a, w)))
 }

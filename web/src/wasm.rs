@@ -11,7 +11,7 @@ use regen_core::render::{BackendChoice, Renderer};
 use regen_core::wam::CandleWam;
 use wasm_bindgen::prelude::*;
 
-use crate::session::{Grounded, RunSettings, Session, build_seed, frames_rgb, imagined_rgb};
+use crate::session::{Grounded, RunSettings, Session, build_seed, grounded_rgb, imagined_rgb};
 
 #[wasm_bindgen]
 extern "C" {
@@ -68,9 +68,10 @@ impl Demo {
 
     /// The backend, `"WebGPU"` or `"WebGL2"`, and the adapter, e.g. `"WebGL2: ANGLE (...) (gl)"`.
     pub fn backend(&self) -> String {
-        let info = self.state.borrow().renderer.as_ref().map(Renderer::adapter_info).unwrap_or_default();
-        let kind = if info.ends_with("(webgpu)") { "WebGPU" } else { "WebGL2" };
-        format!("{kind}: {info}")
+        let s = self.state.borrow();
+        let Some(r) = s.renderer.as_ref() else { return String::new() };
+        let kind = if r.backend_name() == "webgpu" { "WebGPU" } else { "WebGL2" };
+        format!("{kind}: {}", r.adapter_info())
     }
 
     /// Whether this module was built with wasm SIMD (simd128).
@@ -178,9 +179,7 @@ impl Demo {
     pub fn grounded_frames(&self, from: usize, to: usize) -> Result<Vec<u8>, JsError> {
         let s = self.state.borrow();
         let g = s.grounded.as_ref().ok_or_else(|| js("the run is not grounded yet"))?;
-        let to = to.min(g.frames.len());
-        let frames = g.frames.get(from.min(to)..to).unwrap_or(&[]);
-        Ok(frames_rgb(frames.iter().map(|(a, w)| (a, w))))
+        Ok(grounded_rgb(g, from, to))
     }
 
     /// The imagined trajectory as a `pseudo` episode MCAP.

@@ -6,7 +6,7 @@ use regen_core::regen::{SeededFrom, generate};
 use regen_core::render::Renderer;
 use regen_core::suites::Suite;
 use regen_core::wam::{CHUNK, CandleWam};
-use regen_web::session::{RunSettings, SeedKind, Session, Stop, build_seed, imagined_rgb};
+use regen_web::session::{RunSettings, SeedKind, Session, Stop, build_seed, grounded_rgb, imagined_rgb};
 
 fn model() -> CandleWam {
     let root = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/object_base");
@@ -65,6 +65,10 @@ fn a_regen_run_streams_blocks_grounds_from_the_seed_and_exports_mcap() {
 
     let g = pollster::block_on(s.ground(&mut r)).unwrap();
     assert_eq!(g.frames.len(), tr.len());
+    let rgb = grounded_rgb(&g, 0, 1);
+    assert_eq!(rgb.len(), 2 * 64 * 64 * 3, "one step, two cameras");
+    assert_eq!(&rgb[..64 * 64 * 3], &seed.frames[0].agentview.data[..], "grounded frame 0 is the seed's");
+    assert!(grounded_rgb(&g, 5, 2).is_empty());
     assert!(g.first_frame_is_seed, "the grounded run starts from the seed's state");
     assert_eq!(g.psnr_per_step[0], 100.0);
     assert_eq!(g.seeded_from, SeededFrom::Seed);

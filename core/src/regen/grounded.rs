@@ -114,6 +114,12 @@ fn body_names(w: &World) -> Vec<String> {
     v
 }
 
+/// Whether two worlds hold the same bodies (by name): the same scene, whatever its state. A task's
+/// goal names bodies of its own scene, so it can only hold in a world of the same scene.
+pub fn same_scene(a: &World, b: &World) -> bool {
+    body_names(a) == body_names(b)
+}
+
 /// Sorted names of the free objects and articulations of a state.
 fn state_names(s: &SimState) -> Vec<String> {
     let mut v: Vec<String> = s
@@ -134,7 +140,7 @@ pub fn grounding_world(suite: Suite, prev: &Task, tr: &PseudoTrajectory) -> Resu
     if let Some(init) = origin.init {
         let seed_task = suite.task(TaskId(init.task))?;
         let mut world = seed_task.build_world(init);
-        if init.task == prev.id || body_names(&world) == body_names(&prev_world) {
+        if init.task == prev.id || same_scene(&world, &prev_world) {
             if let Some(state) = &origin.state {
                 world.set_state(state);
             }

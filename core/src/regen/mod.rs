@@ -45,7 +45,7 @@ pub use generate::{GenerateProgress, Generator, generate};
 pub use grounded::ground_blocking;
 pub use grounded::{
     GroundedReport, GroundedTrajectory, Reexecution, SeededFrom, TaskGrounded, ground, ground_one,
-    grounding_world, reexecute, reexecute_in, report, seed_world,
+    grounding_world, reexecute, reexecute_in, report, same_scene, seed_world,
 };
 pub use naive::generate_naive;
 #[cfg(not(target_arch = "wasm32"))]

@@ -35,6 +35,7 @@ pub struct Renderer {
     device: wgpu::Device,
     queue: wgpu::Queue,
     info: String,
+    backend: wgpu::Backend,
     res: u32,
     max_layers: u32,
     pipeline: wgpu::RenderPipeline,
@@ -80,6 +81,7 @@ impl Renderer {
             Error::Render(format!("no graphics adapter (install Mesa lavapipe or llvmpipe?): {e}"))
         })?;
         let info = adapter.get_info();
+        let backend = info.backend;
         // Browsers may hide the adapter's name (WebGPU does): then only the backend is shown.
         let info = if info.name.is_empty() {
             format!("({})", info.backend)
@@ -115,6 +117,7 @@ impl Renderer {
         Ok(Renderer {
             pipeline,
             info,
+            backend,
             res,
             max_layers,
             meshes: MeshLibrary::new(),
@@ -142,6 +145,11 @@ impl Renderer {
     /// The adapter in use, e.g. `"llvmpipe (LLVM 15.0.7, 256 bits) (vulkan)"`.
     pub fn adapter_info(&self) -> String {
         self.info.clone()
+    }
+
+    /// The graphics backend in use, as wgpu names it: `"vulkan"`, `"gl"`, `"webgpu"`, ...
+    pub fn backend_name(&self) -> &'static str {
+        self.backend.to_str()
     }
 
     /// Most views drawn in one submission (longer slices are split into several).
