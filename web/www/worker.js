@@ -75,7 +75,6 @@ const handlers = {
   },
   load,
   async run(msg) { await run(msg.settings); },
-  async cancel() { cancelled = true; },
   async mcap() {
     const bytes = demo.mcap();
     post({ type: 'mcap', bytes }, [bytes.buffer]);
