@@ -262,3 +262,24 @@ fn dart_perturbation_moves_the_state_but_records_the_experts_commands() {
     // The gripper command is never perturbed: it stays a clean +-1.
     assert!(a.actions.iter().all(|x| x[6].abs() == 1.0));
 }
+
+#[test]
+fn an_expert_taking_over_a_held_drawer_pulls_it_instead_of_letting_go() {
+    let suite = Suite::Goal;
+    let t = suite.task(TaskId(3)).unwrap();
+    let init = suite.init_state(TaskId(3), Split::Train, 0).unwrap();
+    let run = run_expert(&t, init, suite.step_budget(), 1.0, 0);
+    let first = run.states.iter().position(|s| s.grasped.is_some()).expect("the expert grasps the handle");
+    // Two steps into the pull, as a policy's rollout might be when the expert takes over.
+    let start = &run.states[first + 2];
+    let drawer = |s: &regen::sim::SimState| {
+        s.articulations.iter().find(|(n, _)| n == "wooden_cabinet_1_top").map(|(_, q)| *q).unwrap()
+    };
+    assert!(drawer(start) > -0.05, "barely open when taken over");
+    let from = regen::suites::run_expert_from(&t, init, start, suite.step_budget(), 1.0, 0);
+    assert!(from.success, "the take-over finishes the task");
+    let released = from.states.iter().position(|s| s.grasped.is_none()).expect("it lets go at some point");
+    let at_release = drawer(&from.states[released]);
+    assert!(at_release < -0.14, "held until the drawer is open, released at {at_release}");
+    assert!(from.actions[0][6] > 0.0, "the gripper stays closed");
+}

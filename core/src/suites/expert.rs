@@ -378,17 +378,28 @@ impl Expert {
         let tz = -out;
         let ty = Vec3::Z;
         let rot = Quat::from_mat3(&glam::Mat3::from_cols(ty.cross(tz), ty, tz)).normalize();
-        let g = bar + self.jitter(0.002) * 0.5 - out * 0.004;
-        let pulled = g + axis_w * (to - q);
         let front = |p: Vec3, d: f32| p + out * d;
+        // Pull the drawer by `to - q` from `from`, let go, back off.
+        let pull_from = |from: Vec3| {
+            let pulled = from + axis_w * (to - q);
+            [
+                Waypoint { tol: 0.003, ..Waypoint::oriented(pulled, rot, true).slow() },
+                Waypoint { timeout: 6, ..Waypoint::oriented(pulled, rot, false).dwell(3) },
+                Waypoint { tol: 0.01, timeout: 15, ..Waypoint::oriented(front(pulled, 0.05), rot, false) },
+            ]
+        };
+        if w.grasped() == Some(name) {
+            // Taking over a hand that already holds this drawer (however wide its fingers closed):
+            // pull from where it is rather than let go and grasp again.
+            return pull_from(w.tcp_pose().pos).to_vec();
+        }
+        let g = bar + self.jitter(0.002) * 0.5 - out * 0.004;
         let mut wps = self.transit(w, front(g, 0.08), rot, false, 0.06);
         wps.extend([
             Waypoint::oriented(g, rot, false).slow().dwell(1),
             Waypoint { timeout: 12, ..Waypoint::oriented(g, rot, true).dwell(2) },
-            Waypoint { tol: 0.003, ..Waypoint::oriented(pulled, rot, true).slow() },
-            Waypoint { timeout: 6, ..Waypoint::oriented(pulled, rot, false).dwell(3) },
-            Waypoint { tol: 0.01, timeout: 15, ..Waypoint::oriented(front(pulled, 0.05), rot, false) },
         ]);
+        wps.extend(pull_from(g));
         wps
     }
 
