@@ -6,7 +6,8 @@
 //! cargo run --release --example chunk_probe -- models/goal_base out/demos/goal/task3/ep001.mcap 18 42 1
 //! ```
 //! (arguments: model stem, MCAP episode, first and last step (exclusive), action dimension to
-//! print (0-6; 1 = y); optional temperature, default 0). Each row: step, recorded action, the first
+//! print (0-6; 1 = y); optional temperature, default 0; optional instruction, default the episode's:
+//! another task's instruction shows how much the chunk depends on it). Each row: step, recorded action, the first
 //! eight predicted actions of that dimension, every second predicted gripper command, the value.
 
 use anyhow::{Context, bail};
@@ -15,7 +16,7 @@ use regen::wam::{CandleWam, PredictOptions, WorldActionModel};
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.len() < 5 {
-        bail!("usage: chunk_probe MODEL EPISODE.mcap FIRST LAST DIM [TEMPERATURE]");
+        bail!("usage: chunk_probe MODEL EPISODE.mcap FIRST LAST DIM [TEMPERATURE [INSTRUCTION]]");
     }
     let model = CandleWam::load(args[0].as_ref())?;
     let bytes = std::fs::read(&args[1]).with_context(|| format!("reading {}", args[1]))?;
@@ -29,10 +30,11 @@ fn main() -> anyhow::Result<()> {
         bail!("need DIM <= 6 and FIRST < LAST <= {} (the episode's steps)", ep.steps.len());
     }
     let obs: Vec<_> = ep.steps[lo..hi].iter().map(|s| s.obs.clone()).collect();
-    let instructions: Vec<&str> = obs.iter().map(|_| ep.meta.instruction.as_str()).collect();
+    let instruction = args.get(6).unwrap_or(&ep.meta.instruction);
+    let instructions: Vec<&str> = obs.iter().map(|_| instruction.as_str()).collect();
     let opts = PredictOptions { temperature, ..PredictOptions::default() };
     let predictions = model.predict(&obs, &instructions, &opts)?;
-    println!("\"{}\" (dimension {dim}, T = {temperature})", ep.meta.instruction);
+    println!("\"{instruction}\" (dimension {dim}, T = {temperature})");
     for (i, p) in predictions.iter().enumerate() {
         let t = lo + i;
         let chunk: Vec<String> = p.actions.iter().take(8).map(|a| format!("{:5.2}", a[dim])).collect();
