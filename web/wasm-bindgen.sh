@@ -10,4 +10,6 @@ if command -v wasm-bindgen >/dev/null && [ "$(wasm-bindgen --version | awk '{pri
 fi
 echo "wasm-bindgen.sh: installing wasm-bindgen-cli $version" >&2
 # Not --locked: its lock file names a webpki-roots release the registry mirror here lacks.
-cargo install -q wasm-bindgen-cli --version "$version"
+# --force: cargo's install record can list the package while its binaries are gone (then a plain
+# install is a silent no-op); reaching this line means the right version is not on the PATH anyway.
+cargo install -q --force wasm-bindgen-cli --version "$version"
