@@ -193,6 +193,12 @@ fn train_snapshots_and_recipe_flags() {
         "false",
         "--norm",
         "quantile",
+        "--d-model",
+        "48",
+        "--layers",
+        "3",
+        "--heads",
+        "3",
     ]);
     json_ok(&args);
     for step in ["step-000003", "step-000006"] {
@@ -207,7 +213,10 @@ fn train_snapshots_and_recipe_flags() {
     assert_eq!(cfg["wam"]["future_target"], "absolute");
     assert_eq!(cfg["wam"]["shared_pos_2d"], false);
     assert_eq!(cfg["stats"]["action"]["mode"], "quantile");
+    assert_eq!((cfg["wam"]["d_model"].as_u64(), cfg["wam"]["layers"].as_u64()), (Some(48), Some(3)));
+    assert_eq!(cfg["wam"]["heads"], 3);
     for bad in [
+        ["--d-model", "33"],
         ["--loss-weights", "1,2,3"],
         ["--time-sampling", "beta:0"],
         ["--future-target", "residual:-1"],

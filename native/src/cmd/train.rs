@@ -117,6 +117,15 @@ pub struct TrainArgs {
     /// per latent cell, four times the tokens of 2).
     #[arg(long, value_parser = parse_positive)]
     patch: Option<usize>,
+    /// Transformer width of a fresh model (default: the preset's; must be a multiple of the heads).
+    #[arg(long, value_parser = parse_positive)]
+    d_model: Option<usize>,
+    /// Transformer blocks of a fresh model (default: the preset's).
+    #[arg(long, value_parser = parse_positive)]
+    layers: Option<usize>,
+    /// Attention heads of a fresh model (default: the preset's).
+    #[arg(long, value_parser = parse_positive)]
+    heads: Option<usize>,
     /// Action/proprio normalisation of a fresh model: `minmax` (no clipping; the default) or
     /// `quantile` (q01/q99, clamped).
     #[arg(long, value_parser = parse_norm, default_value = "minmax")]
@@ -427,10 +436,16 @@ fn requested_config(a: &TrainArgs, tasks: &[usize]) -> anyhow::Result<RunConfig>
     if let Some(ts) = a.time_sampling {
         model.time_sampling = ts;
     }
-    let arch = a.future_target.is_some() || a.pos_2d.is_some() || a.patch.is_some();
+    let arch = a.future_target.is_some()
+        || a.pos_2d.is_some()
+        || a.patch.is_some()
+        || a.d_model.is_some()
+        || a.layers.is_some()
+        || a.heads.is_some();
     if a.init.is_some() && arch {
         return Err(BadInput(
-            "--future-target and --pos-2d shape a fresh model; a model given with --init keeps its own"
+            "--future-target, --pos-2d, --patch, --d-model, --layers and --heads shape a fresh model; \
+             a model given with --init keeps its own"
                 .into(),
         )
         .into());
@@ -443,6 +458,15 @@ fn requested_config(a: &TrainArgs, tasks: &[usize]) -> anyhow::Result<RunConfig>
     }
     if let Some(p) = a.patch {
         model.patch = p;
+    }
+    if let Some(d) = a.d_model {
+        model.d_model = d;
+    }
+    if let Some(l) = a.layers {
+        model.layers = l;
+    }
+    if let Some(h) = a.heads {
+        model.heads = h;
     }
     model.validate().map_err(|e| BadInput(e.to_string()))?;
     Ok(RunConfig {
