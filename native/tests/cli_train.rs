@@ -167,11 +167,22 @@ fn train_resume_after_kill_is_exact_and_init_fine_tunes() {
     assert_eq!(ja["wam"]["preset"], "tiny");
     assert_eq!(jc["wam"]["preset"], "tiny");
     assert_eq!(ja["stats"]["action"]["mode"], "min_max");
-    // Architecture flags only shape fresh models.
+    // Architecture flags only shape fresh models: each one alone is refused with --init.
     let d = dir.path().join("d");
-    let mut arch = train_args(&tok, &data, d.to_str().unwrap(), "5");
-    arch.extend(["--init", a_s, "--patch", "1"]);
-    assert_fails(&arch, 2);
+    for flag in [
+        ["--patch", "1"],
+        ["--d-model", "64"],
+        ["--layers", "2"],
+        ["--heads", "2"],
+        ["--pos-2d", "false"],
+        ["--future-target", "absolute"],
+    ] {
+        let mut arch = train_args(&tok, &data, d.to_str().unwrap(), "5");
+        arch.extend(["--init", a_s]);
+        arch.extend(flag);
+        let err = assert_fails(&arch, 2);
+        assert!(err.contains("shape a fresh model"), "{flag:?}: {err}");
+    }
 }
 
 #[test]

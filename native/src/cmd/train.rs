@@ -105,6 +105,18 @@ pub struct TrainArgs {
     /// preset's, uniform; beta:1.5 is pi0's).
     #[arg(long, value_parser = parse_time_sampling)]
     time_sampling: Option<TimeSampling>,
+    /// Architecture of a fresh model.
+    #[command(flatten)]
+    arch: ArchArgs,
+    /// Action/proprio normalisation of a fresh model: `minmax` (no clipping; the default) or
+    /// `quantile` (q01/q99, clamped).
+    #[arg(long, value_parser = parse_norm, default_value = "minmax")]
+    norm: NormMode,
+}
+
+/// Flags that shape a fresh model's architecture; a model given with `--init` keeps its own.
+#[derive(Debug, Args)]
+struct ArchArgs {
     /// Future-latent target of a fresh model: `absolute`, or `residual:S` for `(future - current) / S`
     /// (default: the preset's, absolute; 0.5 is a good S).
     #[arg(long, value_parser = parse_future_target)]
@@ -126,10 +138,24 @@ pub struct TrainArgs {
     /// Attention heads of a fresh model (default: the preset's).
     #[arg(long, value_parser = parse_positive)]
     heads: Option<usize>,
-    /// Action/proprio normalisation of a fresh model: `minmax` (no clipping; the default) or
-    /// `quantile` (q01/q99, clamped).
-    #[arg(long, value_parser = parse_norm, default_value = "minmax")]
-    norm: NormMode,
+}
+
+impl ArchArgs {
+    /// Writes every flag given into `model`; true when at least one was given.
+    fn apply(&self, model: &mut WamConfig) -> bool {
+        fn set<T: Clone>(slot: &mut T, flag: &Option<T>) -> bool {
+            flag.as_ref().map(|v| *slot = v.clone()).is_some()
+        }
+        [
+            set(&mut model.future_target, &self.future_target),
+            set(&mut model.shared_pos_2d, &self.pos_2d),
+            set(&mut model.patch, &self.patch),
+            set(&mut model.d_model, &self.d_model),
+            set(&mut model.layers, &self.layers),
+            set(&mut model.heads, &self.heads),
+        ]
+        .contains(&true)
+    }
 }
 
 /// `--loss-weights a,l,p,v`.
@@ -436,37 +462,13 @@ fn requested_config(a: &TrainArgs, tasks: &[usize]) -> anyhow::Result<RunConfig>
     if let Some(ts) = a.time_sampling {
         model.time_sampling = ts;
     }
-    let arch = a.future_target.is_some()
-        || a.pos_2d.is_some()
-        || a.patch.is_some()
-        || a.d_model.is_some()
-        || a.layers.is_some()
-        || a.heads.is_some();
-    if a.init.is_some() && arch {
+    if a.arch.apply(&mut model) && a.init.is_some() {
         return Err(BadInput(
             "--future-target, --pos-2d, --patch, --d-model, --layers and --heads shape a fresh model; \
              a model given with --init keeps its own"
                 .into(),
         )
         .into());
-    }
-    if let Some(ft) = a.future_target {
-        model.future_target = ft;
-    }
-    if let Some(p) = a.pos_2d {
-        model.shared_pos_2d = p;
-    }
-    if let Some(p) = a.patch {
-        model.patch = p;
-    }
-    if let Some(d) = a.d_model {
-        model.d_model = d;
-    }
-    if let Some(l) = a.layers {
-        model.layers = l;
-    }
-    if let Some(h) = a.heads {
-        model.heads = h;
     }
     model.validate().map_err(|e| BadInput(e.to_string()))?;
     Ok(RunConfig {
