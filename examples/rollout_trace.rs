@@ -1,5 +1,5 @@
 //! Prints a recorded episode's trajectory, one row every N steps: step, end-effector position
-//! (base frame), finger gap, the action's translation and gripper command, every articulation, the
+//! and orientation (base frame; roll, pitch, yaw in degrees), finger gap, the action's translation and gripper command, every articulation, the
 //! named object's position (world frame) and what the hand holds. Rollouts saved by `regen eval
 //! --save-rollouts` and demonstrations both carry the simulator state it reads.
 //!
@@ -25,11 +25,15 @@ fn main() -> anyhow::Result<()> {
     for (t, s) in ep.steps.iter().enumerate().step_by(stride) {
         let p = &s.obs.proprio;
         let a = &s.action;
+        let rpy = roll_pitch_yaw(p[3], p[4], p[5], p[6]);
         let mut row = format!(
-            "{t:4} ee {:6.3} {:6.3} {:6.3} gap {:5.3} | act {:5.2} {:5.2} {:5.2} g {:5.2}",
+            "{t:4} ee {:6.3} {:6.3} {:6.3} rpy {:4.0} {:4.0} {:4.0} gap {:5.3} | act {:5.2} {:5.2} {:5.2} g {:5.2}",
             p[0],
             p[1],
             p[2],
+            rpy.0.to_degrees(),
+            rpy.1.to_degrees(),
+            rpy.2.to_degrees(),
             p[7] - p[8],
             a[0],
             a[1],
@@ -54,4 +58,12 @@ fn main() -> anyhow::Result<()> {
         println!("{row}");
     }
     Ok(())
+}
+
+/// Roll, pitch and yaw (radians, extrinsic x-y-z) of the unit quaternion `(x, y, z, w)`.
+fn roll_pitch_yaw(x: f32, y: f32, z: f32, w: f32) -> (f32, f32, f32) {
+    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
+    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    (roll, pitch, yaw)
 }

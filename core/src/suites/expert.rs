@@ -101,12 +101,19 @@ pub struct Expert {
     noise: f32,
 }
 
-/// Wraps an angle to (-pi/2, pi/2] (fingers are symmetric, so yaw is defined modulo pi).
+/// How far the yaw interval of [`wrap_half`] is turned from (-pi/2, pi/2], radians. A bowl straight
+/// ahead of the robot puts its rim grasp at a yaw of +-pi/2; with an edge of the interval there, the
+/// expert's noise picked +90 or -90 degrees about equally often: two opposite wrist turns for one
+/// grasp, which a policy trained on both averages into a tilted hand.
+const YAW_EDGE_OFFSET: f32 = 0.25;
+
+/// Wraps an angle to (-pi/2 + [`YAW_EDGE_OFFSET`], pi/2 + [`YAW_EDGE_OFFSET`]] (fingers are
+/// symmetric, so yaw is defined modulo pi).
 fn wrap_half(mut a: f32) -> f32 {
-    while a > FRAC_PI_2 {
+    while a > FRAC_PI_2 + YAW_EDGE_OFFSET {
         a -= PI;
     }
-    while a <= -FRAC_PI_2 {
+    while a <= -FRAC_PI_2 + YAW_EDGE_OFFSET {
         a += PI;
     }
     a
