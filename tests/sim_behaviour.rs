@@ -283,3 +283,28 @@ fn an_expert_taking_over_a_held_drawer_pulls_it_instead_of_letting_go() {
     assert!(at_release < -0.14, "held until the drawer is open, released at {at_release}");
     assert!(from.actions[0][6] > 0.0, "the gripper stays closed");
 }
+
+/// Goal's bowl sits straight ahead of the robot, where its rim grasp has a wrist yaw of +90 or -90
+/// degrees (a parallel gripper's yaw is defined modulo 180). Whatever the init state and noise
+/// seed, the expert must pick the same one: it used to pick either, and a policy trained on both
+/// turns averages them into a tilted hand (goal task 3's failure, `docs/wam-recipe.md` section 9).
+#[test]
+fn the_bowl_straight_ahead_is_grasped_with_one_wrist_yaw() {
+    let suite = Suite::Goal;
+    let t = suite.task(TaskId(1)).unwrap();
+    let mut near_plus_90 = 0;
+    for i in 0..12 {
+        let init = suite.init_state(TaskId(1), Split::Train, i).unwrap();
+        let run = run_expert(&t, init, suite.step_budget(), 1.0, i as u64);
+        assert!(run.success, "init {i}");
+        let grasp = run.states.iter().find(|s| s.grasped.as_ref().is_some_and(|(n, _)| n.contains("bowl")));
+        let mut w = t.build_world(init);
+        w.set_state(grasp.expect("the expert grasps the bowl"));
+        let p = w.proprio();
+        let x = Quat::from_xyzw(p[3], p[4], p[5], p[6]) * Vec3::X;
+        let yaw = x.y.atan2(x.x).to_degrees();
+        assert!(!(-100.0..-80.0).contains(&yaw), "init {i}: the mirror grasp at yaw {yaw:.0}");
+        near_plus_90 += usize::from((80.0..100.0).contains(&yaw));
+    }
+    assert!(near_plus_90 >= 6, "only {near_plus_90} of 12 grasps at +90");
+}
