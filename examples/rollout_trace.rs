@@ -9,6 +9,7 @@
 //! (arguments: MCAP episode, row stride, optional object name; default: the first free object).
 
 use anyhow::{Context, bail};
+use regen::glam::{EulerRot, Quat};
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -25,7 +26,9 @@ fn main() -> anyhow::Result<()> {
     for (t, s) in ep.steps.iter().enumerate().step_by(stride) {
         let p = &s.obs.proprio;
         let a = &s.action;
-        let rpy = roll_pitch_yaw(p[3], p[4], p[5], p[6]);
+        // Intrinsic z-y'-x'' angles: yaw, pitch, roll.
+        let (yaw, pitch, roll) = Quat::from_xyzw(p[3], p[4], p[5], p[6]).to_euler(EulerRot::ZYX);
+        let rpy = (roll, pitch, yaw);
         let mut row = format!(
             "{t:4} ee {:6.3} {:6.3} {:6.3} rpy {:4.0} {:4.0} {:4.0} gap {:5.3} | act {:5.2} {:5.2} {:5.2} g {:5.2}",
             p[0],
@@ -58,12 +61,4 @@ fn main() -> anyhow::Result<()> {
         println!("{row}");
     }
     Ok(())
-}
-
-/// Roll, pitch and yaw (radians, extrinsic x-y-z) of the unit quaternion `(x, y, z, w)`.
-fn roll_pitch_yaw(x: f32, y: f32, z: f32, w: f32) -> (f32, f32, f32) {
-    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
-    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
-    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
-    (roll, pitch, yaw)
 }
