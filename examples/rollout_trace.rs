@@ -1,6 +1,7 @@
-//! Prints a recorded episode's trajectory, one row every N steps: step, end-effector position
-//! and orientation (base frame; roll, pitch, yaw in degrees), finger gap, the action's translation and gripper command, every articulation, the
-//! named object's position (world frame) and what the hand holds. Rollouts saved by `regen eval
+//! Prints a recorded episode's trajectory, one row every N steps: step, end-effector position and
+//! orientation (base frame; roll, pitch, yaw in degrees), finger gap, the action's translation and
+//! gripper command, every articulation, the named object's position (world frame) and what the
+//! hand holds. Rollouts saved by `regen eval
 //! --save-rollouts` and demonstrations both carry the simulator state it reads.
 //!
 //! ```sh
@@ -28,15 +29,14 @@ fn main() -> anyhow::Result<()> {
         let a = &s.action;
         // Intrinsic z-y'-x'' angles: yaw, pitch, roll.
         let (yaw, pitch, roll) = Quat::from_xyzw(p[3], p[4], p[5], p[6]).to_euler(EulerRot::ZYX);
-        let rpy = (roll, pitch, yaw);
         let mut row = format!(
             "{t:4} ee {:6.3} {:6.3} {:6.3} rpy {:4.0} {:4.0} {:4.0} gap {:5.3} | act {:5.2} {:5.2} {:5.2} g {:5.2}",
             p[0],
             p[1],
             p[2],
-            rpy.0.to_degrees(),
-            rpy.1.to_degrees(),
-            rpy.2.to_degrees(),
+            roll.to_degrees(),
+            pitch.to_degrees(),
+            yaw.to_degrees(),
             p[7] - p[8],
             a[0],
             a[1],
