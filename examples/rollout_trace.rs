@@ -9,10 +9,25 @@
 //! ```
 //! (arguments: MCAP episode, row stride, optional object name; default: the first free object).
 
+use std::io::Write;
+
 use anyhow::{Context, bail};
 use regen::glam::{EulerRot, Quat};
 
 fn main() -> anyhow::Result<()> {
+    match run() {
+        // A closed pipe (`| head`, `| awk '...; exit'`) ends the listing, not an error.
+        Err(e)
+            if e.downcast_ref::<std::io::Error>()
+                .is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe) =>
+        {
+            Ok(())
+        }
+        r => r,
+    }
+}
+
+fn run() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.len() < 2 {
         bail!("usage: rollout_trace EPISODE.mcap STRIDE [OBJECT]");
@@ -23,7 +38,8 @@ fn main() -> anyhow::Result<()> {
     if stride == 0 {
         bail!("STRIDE must be a positive integer");
     }
-    println!("\"{}\" success {} ({} steps)", ep.meta.instruction, ep.meta.success, ep.steps.len());
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "\"{}\" success {} ({} steps)", ep.meta.instruction, ep.meta.success, ep.steps.len())?;
     for (t, s) in ep.steps.iter().enumerate().step_by(stride) {
         let p = &s.obs.proprio;
         let a = &s.action;
@@ -58,7 +74,7 @@ fn main() -> anyhow::Result<()> {
                 row += &format!(" | holds {g}");
             }
         }
-        println!("{row}");
+        writeln!(out, "{row}")?;
     }
     Ok(())
 }
