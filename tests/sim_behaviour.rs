@@ -111,6 +111,27 @@ fn the_hand_never_passes_through_the_table() {
 }
 
 #[test]
+fn a_hand_pressed_on_the_table_slides_along_it() {
+    let mut w = box_world((0.3, 0.3));
+    // Down onto the table, then keep pressing down while moving forward.
+    drive(&mut w, Vec3::new(-0.1, -0.1, TABLE_Z - 0.2), -1.0, 60);
+    let start = w.tcp_pose().pos;
+    let mut blocked = 0;
+    for _ in 0..10 {
+        let info = w.step(&Action([0.4, 0.0, -0.4, 0.0, 0.0, 0.0, -1.0]));
+        blocked += usize::from(info.motion_fraction < 1.0);
+    }
+    let end = w.tcp_pose().pos;
+    assert!(blocked >= 8, "only {blocked} of 10 steps pressed into the table");
+    // 10 steps x 0.4 x 5 cm = 0.2 m commanded forward; it slides most of it (the hand of the
+    // world before the slide froze at the first contact).
+    assert!(end.x > start.x + 0.12, "slid from {start} to {end}");
+    assert!((end.y - start.y).abs() < 0.01, "kept its line: {start} -> {end}");
+    let fingertip = end.z - 0.015;
+    assert!(fingertip > TABLE_Z - 1.5e-3, "fingertips at {fingertip}");
+}
+
+#[test]
 fn the_hand_pushes_objects_it_runs_into() {
     let mut w = box_world((0.05, 0.0));
     let start = cube_pos(&w);

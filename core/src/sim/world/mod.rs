@@ -14,6 +14,7 @@ use super::pose::Pose;
 use super::state::SimState;
 
 mod grasp;
+mod motion;
 mod queries;
 mod settle;
 
@@ -50,7 +51,8 @@ struct Grasp {
 /// What happened during one step.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StepInfo {
-    /// Fraction (0..1) of the commanded hand motion that was executed (1 = unobstructed).
+    /// Fraction (0..1) of the commanded hand motion executed before something was hit (1 =
+    /// unobstructed); a blocked step then slides along the obstacle (`motion.rs`).
     pub motion_fraction: f32,
     /// IK residual position error after the step, metres.
     pub ik_pos_err: f32,
@@ -258,31 +260,13 @@ impl World {
         let ik = self.ik.solve(&self.q, &target, GRIPPER_TCP_OFFSET);
         let q_new = ik.q;
 
-        // Largest collision-free fraction of the joint motion.
+        // Largest collision-free fraction of the joint motion, then a slide along the obstacle.
         let old_tcp = self.tcp_pose();
-        let mut pushes = Vec::new();
-        let mut fraction = 1.0;
-        let mut blocked_by = None;
-        match self.motion_feasible(&old_tcp, &lerp_q(&self.q, &q_new, 1.0)) {
-            Ok(p) => pushes = p,
-            Err(b) => {
-                blocked_by = Some(b);
-                let (mut lo, mut hi) = (0.0f32, 1.0f32);
-                for _ in 0..7 {
-                    let mid = 0.5 * (lo + hi);
-                    if let Ok(p) = self.motion_feasible(&old_tcp, &lerp_q(&self.q, &q_new, mid)) {
-                        lo = mid;
-                        pushes = p;
-                    } else {
-                        hi = mid;
-                    }
-                }
-                fraction = lo;
-            }
-        }
-        let q_applied = lerp_q(&self.q, &q_new, fraction);
-        let mut moved = fraction > 0.0;
-        self.q = q_applied;
+        let motion = self.free_motion(&q_new, target_pos);
+        let (fraction, pushes, blocked_by) = (motion.fraction, motion.pushes, motion.blocked_by);
+        let moved_q = motion.q != self.q;
+        self.q = motion.q;
+        let mut moved = moved_q;
         let new_tcp = self.tcp_pose();
         for (i, d) in pushes {
             let p = self.bodies[i].pose;
