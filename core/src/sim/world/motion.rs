@@ -34,7 +34,8 @@ pub(super) struct Motion {
 
 impl World {
     /// Moves from the current joints towards `q_new` (IK of `target_pos`, robot base frame) as far
-    /// as collisions allow, then slides the rest of the translation `d_pos` along the obstacle.
+    /// as collisions allow, then slides the rest of the translation (to `target_pos`) along the
+    /// obstacle, keeping the orientation reached.
     pub(super) fn free_motion(&mut self, q_new: &[f32; 7], target_pos: Vec3) -> Motion {
         let old_tcp = self.tcp_pose();
         let q0 = self.q;
