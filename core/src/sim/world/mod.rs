@@ -262,11 +262,10 @@ impl World {
 
         // Largest collision-free fraction of the joint motion, then a slide along the obstacle.
         let old_tcp = self.tcp_pose();
-        let motion = self.free_motion(&q_new, target_pos);
+        let motion = self.free_motion(&old_tcp, &q_new, target_pos);
         let (fraction, pushes, blocked_by) = (motion.fraction, motion.pushes, motion.blocked_by);
-        let moved_q = motion.q != self.q;
+        let mut moved = motion.q != self.q;
         self.q = motion.q;
-        let mut moved = moved_q;
         let new_tcp = self.tcp_pose();
         for (i, d) in pushes {
             let p = self.bodies[i].pose;

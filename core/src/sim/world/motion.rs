@@ -36,13 +36,14 @@ impl World {
     /// Moves from the current joints towards `q_new` (IK of `target_pos`, robot base frame) as far
     /// as collisions allow, then slides the rest of the translation (to `target_pos`) along the
     /// obstacle, keeping the orientation reached.
-    pub(super) fn free_motion(&mut self, q_new: &[f32; 7], target_pos: Vec3) -> Motion {
-        let old_tcp = self.tcp_pose();
+    /// `old_tcp` is the current TCP pose (world frame).
+    pub(super) fn free_motion(&mut self, old_tcp: &Pose, q_new: &[f32; 7], target_pos: Vec3) -> Motion {
+        let old_tcp = *old_tcp;
         let q0 = self.q;
         let (fraction, pushes, blocked_by) = match self.motion_feasible(&old_tcp, q_new) {
             Ok(p) => return Motion { q: *q_new, fraction: 1.0, pushes: p, blocked_by: None },
             Err(b) => {
-                let (f, p) = self.bisect(&old_tcp, &q0, q_new, 0.0, Vec::new());
+                let (f, p) = self.bisect(&old_tcp, &q0, q_new);
                 (f, p, Some(b))
             }
         };
@@ -58,7 +59,7 @@ impl World {
             let q_slide = self.ik.solve(&q_part, &to, GRIPPER_TCP_OFFSET).q;
             let (f, p) = match self.motion_feasible(&old_tcp, &q_slide) {
                 Ok(p) => (1.0, p),
-                Err(_) => self.bisect(&old_tcp, &q_part, &q_slide, 0.0, Vec::new()),
+                Err(_) => self.bisect(&old_tcp, &q_part, &q_slide),
             };
             if f > 0.0 {
                 return Motion { q: lerp_q(&q_part, &q_slide, f), fraction, pushes: p, blocked_by };
@@ -67,17 +68,10 @@ impl World {
         Motion { q: q_part, fraction, pushes, blocked_by }
     }
 
-    /// The largest feasible fraction of the motion `a -> b` (known feasible at `lo`), with its
-    /// pushes.
-    fn bisect(
-        &mut self,
-        old_tcp: &Pose,
-        a: &[f32; 7],
-        b: &[f32; 7],
-        mut lo: f32,
-        mut pushes: Vec<(usize, Vec3)>,
-    ) -> (f32, Vec<(usize, Vec3)>) {
-        let mut hi = 1.0f32;
+    /// The largest feasible fraction of the motion `a -> b` (`a` itself feasible), with its pushes.
+    fn bisect(&mut self, old_tcp: &Pose, a: &[f32; 7], b: &[f32; 7]) -> (f32, Vec<(usize, Vec3)>) {
+        let (mut lo, mut hi) = (0.0f32, 1.0f32);
+        let mut pushes = Vec::new();
         for _ in 0..BISECT_ROUNDS {
             let mid = 0.5 * (lo + hi);
             if let Ok(p) = self.motion_feasible(old_tcp, &lerp_q(a, b, mid)) {
