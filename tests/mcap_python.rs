@@ -61,6 +61,7 @@ fn episode(steps: usize) -> Episode {
             stage: 1,
             success: false,
             control_hz: 15.0,
+            frame_stride: 1,
         },
         init_state: Some(state(0)),
         steps: (0..steps)

@@ -85,6 +85,7 @@ pub fn seed_episode(steps: usize, side: u32) -> Episode {
         stage: 0,
         success: true,
         control_hz: 20.0,
+        frame_stride: 1,
     };
     Episode { meta, init_state: None, steps }
 }

@@ -91,11 +91,20 @@ pub fn mcap_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
 /// The successful episodes under `dir` of `suite` whose task is in `tasks`, sorted by path. A file
 /// that does not read back is a [`BadInput`] naming it.
 pub fn load_episodes(dir: &Path, suite: &str, tasks: &[usize]) -> anyhow::Result<Vec<Episode>> {
+    load_where(dir, suite, tasks, true)
+}
+
+/// The *failed* episodes of `suite`'s `tasks` under `dir` (searched recursively), in path order.
+pub fn load_failures(dir: &Path, suite: &str, tasks: &[usize]) -> anyhow::Result<Vec<Episode>> {
+    load_where(dir, suite, tasks, false)
+}
+
+fn load_where(dir: &Path, suite: &str, tasks: &[usize], success: bool) -> anyhow::Result<Vec<Episode>> {
     let mut out = Vec::new();
     for path in mcap_files(dir)? {
         let bytes = std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
         let ep = read_episode(&bytes).map_err(|e| BadInput(format!("{}: {e}", path.display())))?;
-        if ep.meta.suite == suite && tasks.contains(&ep.meta.task) && ep.meta.success {
+        if ep.meta.suite == suite && tasks.contains(&ep.meta.task) && ep.meta.success == success {
             out.push(ep);
         }
     }

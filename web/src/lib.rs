@@ -52,7 +52,8 @@ pub fn model_tasks(name: &str) -> Option<(Suite, Vec<usize>)> {
 
 /// What the page's pickers list: every suite with its instructions and base-task count, and the
 /// models of `index` (`{"models": [{"name": ..., ...}]}`, written by `web/build.sh`) whose names
-/// follow [`model_tasks`]'s convention, each with its `suite` and `trained` tasks added.
+/// follow [`model_tasks`]'s convention, each with its `suite` and `trained` tasks added, and the
+/// generator's `defaults` (loop, T_max, temperature, flow steps of [`session::RunSettings::defaults`]).
 pub fn catalog(index: &str) -> Result<serde_json::Value, String> {
     let index: serde_json::Value = serde_json::from_str(index).map_err(|e| format!("index.json: {e}"))?;
     let listed = index["models"].as_array().ok_or("index.json: no \"models\" list")?;
@@ -74,5 +75,10 @@ pub fn catalog(index: &str) -> Result<serde_json::Value, String> {
             (s.name().to_string(), info)
         })
         .collect();
-    Ok(serde_json::json!({ "suites": suites, "models": models }))
+    // The generator's settings (the page fills its inputs with them): `regen generate`'s defaults.
+    let d = session::RunSettings::defaults(Suite::Object);
+    let defaults = serde_json::json!({
+        "feedback": d.feedback, "t_max": d.t_max, "temperature": d.temperature, "flow_steps": d.flow_steps,
+    });
+    Ok(serde_json::json!({ "suites": suites, "models": models, "defaults": defaults }))
 }

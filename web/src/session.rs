@@ -6,8 +6,8 @@
 
 use regen_core::data::{Image, episode_to_bytes, psnr};
 use regen_core::regen::{
-    GenerateConfig, Generator, PseudoTrajectory, Seed, SeedPolicy, SeededFrom, dagger_seeds, plan_chains,
-    reexecute, reexecute_in, same_scene, seed_world,
+    FeedbackLoop, GenerateConfig, Generator, PseudoTrajectory, Seed, SeedPolicy, SeededFrom, dagger_seeds,
+    plan_chains, reexecute, reexecute_in, same_scene, seed_world,
 };
 use regen_core::render::Renderer;
 use regen_core::suites::{Split, Suite, TRAIN_INITS, TaskId, render_states, run_expert};
@@ -39,6 +39,9 @@ pub struct RunSettings {
     pub seed: SeedKind,
     /// Train init-state index of the seed's scene.
     pub init: usize,
+    /// Which loop imagines (as `regen generate --loop`; chunk-consistent when absent).
+    #[serde(default = "chunk_loop")]
+    pub feedback: FeedbackLoop,
     /// Maximum horizon T_max.
     pub t_max: usize,
     /// Scale of the sampling noise.
@@ -49,9 +52,14 @@ pub struct RunSettings {
     pub noise_seed: u64,
 }
 
+fn chunk_loop() -> FeedbackLoop {
+    FeedbackLoop::Chunk
+}
+
 impl RunSettings {
     /// The page's defaults for `suite`: replay task 0 seeded by the first task a base model was not
-    /// trained on, T_max 48, temperature 1, 5 flow steps, noise seed 0.
+    /// trained on, `regen generate`'s generator ([`GenerateConfig::recommended`]: the
+    /// chunk-consistent loop, its temperature and flow steps), T_max 48, noise seed 0.
     pub fn defaults(suite: Suite) -> RunSettings {
         RunSettings {
             suite,
@@ -59,9 +67,10 @@ impl RunSettings {
             current: suite.num_base_tasks().min(suite.num_tasks() - 1),
             seed: SeedKind::Regen,
             init: 0,
+            feedback: GenerateConfig::recommended().feedback,
             t_max: 48,
-            temperature: 1.0,
-            flow_steps: 5,
+            temperature: GenerateConfig::recommended().predict.temperature,
+            flow_steps: GenerateConfig::recommended().predict.steps,
             noise_seed: 0,
         }
     }
@@ -69,6 +78,7 @@ impl RunSettings {
     /// The generation config these settings mean: one replay, the paper's termination rule.
     pub fn generate_config(&self) -> GenerateConfig {
         GenerateConfig {
+            feedback: self.feedback,
             t_max: self.t_max,
             replays: 1,
             predict: PredictOptions {
@@ -225,6 +235,7 @@ impl Session {
             *a == seed.agentview && *w == seed.wrist
         });
         Ok(Grounded {
+            frame_stride: tr.frame_stride.max(1),
             frames,
             success_step: re.grounded_step,
             seeded_from: re.seeded_from,
@@ -247,6 +258,8 @@ pub struct Grounded {
     /// Per step, the PSNR (dB, mean of both cameras) of the imagined input frame against the
     /// rendered one (100 for identical frames).
     pub psnr_per_step: Vec<f32>,
+    /// Steps per imagined frame of the trajectory (H for the chunk loop).
+    pub frame_stride: usize,
     /// Whether the grounded frame 0 equals the seed's frame 0, pixel for pixel.
     pub first_frame_is_seed: bool,
     /// Whether the world holds the same bodies as the previous task's own scene (else its goal,
@@ -255,9 +268,18 @@ pub struct Grounded {
 }
 
 impl Grounded {
-    /// Mean PSNR of the imagined steps (`t >= H`), when there are any.
+    /// Mean PSNR of the imagined frames (steps `t >= H` that hold a frame of their own, as
+    /// `regen generate --ground` counts them), when there are any.
     pub fn imagined_psnr(&self) -> Option<f32> {
-        let late = self.psnr_per_step.get(CHUNK..).unwrap_or(&[]);
+        let late: Vec<f32> = self
+            .psnr_per_step
+            .iter()
+            .copied()
+            .enumerate()
+            .skip(CHUNK)
+            .step_by(self.frame_stride)
+            .map(|(_, p)| p)
+            .collect();
         (!late.is_empty()).then(|| late.iter().sum::<f32>() / late.len() as f32)
     }
 }

@@ -53,7 +53,8 @@ function checkRun(demo) {
   assert.equal(demo.values.length, demo.steps);
   for (const v of demo.values) assert.ok(v >= 0 && v <= 1, `value ${v} in [0, 1]`);
   assert.ok(['value', 'tmax'].includes(demo.stop), `stop ${demo.stop}`);
-  if (demo.stop === 'tmax') assert.equal(demo.steps, Number(RUN.tmax));
+  // The chunk loop (the default) ends on a block and its terminal step: 2H + 1 steps within 48.
+  if (demo.stop === 'tmax') assert.equal(demo.steps, 2 * H + 1);
   assert.equal(demo.simd, true, 'the wasm module uses simd128');
   const g = demo.grounded;
   assert.equal(g.steps, demo.steps, 'every imagined action is re-executed');
@@ -94,9 +95,12 @@ test('WebGL2 through SwiftShader: imagine, ground, download, regenerate natively
   const out = join(dir, 'native');
   const summary = JSON.parse(execFileSync(bin, ['--json', '--quiet', 'generate', '--model', 'models/object_base',
     '--suite', 'object', '--prev-tasks', RUN.task, '--seed-episode', file, '--per-task', '1', '--t-max', RUN.tmax,
-    '--seed', '0', '--steps', '5', '--temperature', '1', '--out', out], { cwd: ROOT, env: { ...process.env, RAYON_NUM_THREADS: '1' } }));
+    '--seed', '0', '--out', out], { cwd: ROOT, env: { ...process.env, RAYON_NUM_THREADS: '1' } }));
   console.log(`native: ${summary.steps} steps at ${summary.steps_per_second.toFixed(2)} steps/s (1 thread)`);
+  // The page and regen generate share their generator: the same loop, temperature and flow steps
+  // by default (the page's inputs are filled from the wasm module's defaults).
   const nativeEp = read(join(out, 'object/task0/pseudo000.mcap'));
+  assert.equal(nativeEp.num_steps, browserEp.num_steps, 'the same trajectory length');
   let worst = 0;
   for (let t = 0; t < H; t++) {
     for (let k = 0; k < 7; k++) worst = Math.max(worst, Math.abs(nativeEp.actions[t][k] - browserEp.actions[t][k]));

@@ -2,7 +2,7 @@
 //! Uses the shipped `models/object_base` and the software renderer (lavapipe).
 
 use regen_core::data::{Source, read_episode};
-use regen_core::regen::{SeededFrom, generate};
+use regen_core::regen::{FeedbackLoop, SeededFrom, generate};
 use regen_core::render::Renderer;
 use regen_core::suites::Suite;
 use regen_core::wam::{CHUNK, CandleWam};
@@ -23,7 +23,9 @@ fn renderer() -> Renderer {
 fn a_regen_run_streams_blocks_grounds_from_the_seed_and_exports_mcap() {
     let model = model();
     let mut r = renderer();
-    let settings = RunSettings { t_max: 40, ..RunSettings::defaults(Suite::Object) };
+    let defaults = RunSettings::defaults(Suite::Object);
+    assert_eq!(defaults.feedback, FeedbackLoop::Chunk, "the page runs regen generate's default loop");
+    let settings = RunSettings { t_max: 40, feedback: FeedbackLoop::Paper, ..defaults };
     assert_eq!((settings.task, settings.current), (0, 6), "replay task 0 seeded by the first new task");
     let seed = pollster::block_on(build_seed(&settings, &mut r)).unwrap();
     assert_eq!(seed.frames.len(), CHUNK);
@@ -84,6 +86,32 @@ fn a_regen_run_streams_blocks_grounds_from_the_seed_and_exports_mcap() {
 }
 
 #[test]
+fn a_chunk_run_queries_once_per_block_and_compares_only_the_blocks_frames() {
+    let model = model();
+    let mut r = renderer();
+    let settings = RunSettings { t_max: 40, ..RunSettings::defaults(Suite::Goal) };
+    let seed = pollster::block_on(build_seed(&settings, &mut r)).unwrap();
+    let mut s = Session::new(&model, settings.clone(), seed.clone()).unwrap();
+    while s.step_block(&model).unwrap() {}
+    let tr = s.trajectory().clone();
+    assert_eq!(tr.frame_stride, CHUNK);
+    // Two blocks and the terminal step fit in 40 steps, unless the value rule stopped after one.
+    assert!(tr.len() == 2 * CHUNK + 1 || (tr.len() == CHUNK + 1 && tr.stopped_by_value), "{}", tr.len());
+    assert_eq!(tr.steps[0].obs, seed.frames[0]);
+    assert!(
+        tr.steps[..CHUNK].iter().all(|st| st.obs == seed.frames[0]),
+        "block 0 holds the seed's first frame"
+    );
+    let g = pollster::block_on(s.ground(&mut r)).unwrap();
+    assert_eq!(g.frames.len(), tr.len());
+    let late: Vec<f32> = (CHUNK..tr.len()).step_by(CHUNK).map(|t| g.psnr_per_step[t]).collect();
+    let mean = late.iter().sum::<f32>() / late.len() as f32;
+    assert_eq!(g.imagined_psnr(), Some(mean), "the PSNR of the imagined frames alone");
+    let ep = read_episode(&s.episode_mcap().unwrap()).unwrap();
+    assert_eq!(ep.meta.frame_stride, CHUNK as u32);
+}
+
+#[test]
 fn a_dagger_run_grounds_in_the_previous_tasks_own_scene() {
     let model = model();
     let mut r = renderer();
@@ -113,6 +141,7 @@ fn bad_settings_are_one_line_errors() {
         (RunSettings { current: 99, ..ok.clone() }, "current task 99"),
         (RunSettings { init: 50, ..ok.clone() }, "init index 50"),
         (RunSettings { t_max: 0, ..ok.clone() }, "t_max"),
+        (RunSettings { t_max: 16, ..ok.clone() }, "t_max > 16"),
         (RunSettings { temperature: f32::NAN, ..ok.clone() }, "temperature"),
     ] {
         let e = bad.validate().unwrap_err().to_string();

@@ -91,6 +91,7 @@ function settings() {
     current: Number($('current').value),
     seed: $('seedKind').value,
     init: Number($('init').value),
+    feedback: $('loop').value,
     t_max: Number($('tmax').value),
     temperature: Number($('temp').value),
     flow_steps: Number($('flow').value),
@@ -287,8 +288,12 @@ function setupPickers() {
   fillModels();
   if (params.get('model')) $('model').value = params.get('model');
   fillTasks();
+  // The generator's defaults come from the wasm module (regen generate's), then the URL.
+  const d = index.defaults;
+  $('loop').value = d.feedback; $('tmax').value = d.t_max; $('temp').value = d.temperature; $('flow').value = d.flow_steps;
   const set = (id, key) => { if (params.get(key) !== null) $(id).value = params.get(key); };
   set('task', 'task'); set('current', 'current'); set('seedKind', 'seed'); set('init', 'init'); set('tmax', 'tmax');
+  set('loop', 'loop');
   set('temp', 'temperature'); set('flow', 'flow'); set('noiseSeed', 'noise');
   const seedKindShown = () => { $('currentLabel').style.display = $('seedKind').value === 'dagger' ? 'none' : ''; };
   $('seedKind').onchange = seedKindShown;

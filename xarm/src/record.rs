@@ -148,6 +148,7 @@ pub fn record_episode(
         stage: 0,
         success,
         control_hz: cfg.hz,
+        frame_stride: 1,
     };
     Recording { episode: Episode { meta, init_state, steps }, report }
 }

@@ -86,6 +86,23 @@ fn seq_ft_and_er_stages_replay_train_and_evaluate() {
 }
 
 #[test]
+fn regen_keeps_the_papers_loop_and_regen_chunk_the_chunk_loop() {
+    let (demos, mut cfg, mut r) = (demos(), config(), renderer());
+    cfg.generate.t_max = 20;
+    let model = tiny_model(&demos.iter().collect::<Vec<_>>());
+    let mut log = |_: &str| {};
+    for (kind, stride) in [(Strategy::Regen, 1), (Strategy::RegenChunk, crate::wam::CHUNK)] {
+        let mut s = kind.plugin(&cfg, &model, None).unwrap();
+        let mut ctx = StageContext { config: &cfg, stage: 2, demos: &demos, renderer: &mut r, log: &mut log };
+        let out = run_stage(s.as_mut(), model.deep_clone().unwrap(), &mut ctx).unwrap();
+        assert_eq!(out.trajectories.len(), 2, "{kind}: one replay of each previous task");
+        assert!(out.trajectories.iter().all(|t| t.frame_stride == stride), "{kind}");
+        assert!(out.replay_episodes.iter().all(|e| e.meta.frame_stride as usize == stride), "{kind}");
+        assert_eq!(out.grounded.as_ref().unwrap().count, 2, "{kind}: every replay is grounded");
+    }
+}
+
+#[test]
 fn stages_are_reproducible_and_ewc_state_round_trips() {
     let (demos, cfg, mut r) = (demos(), config(), renderer());
     let model = tiny_model(&demos.iter().collect::<Vec<_>>());

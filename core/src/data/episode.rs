@@ -62,6 +62,20 @@ pub struct EpisodeMeta {
     pub success: bool,
     /// Control rate, Hz.
     pub control_hz: f32,
+    /// Steps per distinct frame: step `t` holds its own observation where `t % frame_stride == 0`
+    /// and repeats that one otherwise (ReGen's chunk-consistent loop imagines one frame per H-step
+    /// chunk, [`crate::regen::FeedbackLoop::Chunk`]). Training draws samples only at those steps.
+    /// 1 (every step its own frame) when absent.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub frame_stride: u32,
+}
+
+fn one() -> u32 {
+    1
+}
+
+fn is_one(v: &u32) -> bool {
+    *v == 1
 }
 
 /// A whole episode.

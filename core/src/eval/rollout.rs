@@ -164,6 +164,7 @@ impl Env {
             stage: cfg.stage,
             success: self.success,
             control_hz: self.task.suite.control_hz(),
+            frame_stride: 1,
         };
         Ok(Episode { meta, init_state: self.states.first().cloned(), steps })
     }

@@ -53,6 +53,7 @@ fn episode(k: usize, task: usize, len: usize, success: bool) -> Episode {
         stage: 0,
         success,
         control_hz: 20.0,
+        frame_stride: 1,
     };
     Episode { meta, init_state: None, steps }
 }

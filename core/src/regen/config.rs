@@ -17,13 +17,79 @@ pub const DEFAULT_REACH: f32 = 1.0;
 pub const DEFAULT_REPLAYS: usize = 10;
 /// Rows per model call by default.
 pub const DEFAULT_MAX_BATCH: usize = 64;
+/// Sampling temperature of [`GenerateConfig::recommended`] (the mean prediction).
+pub const RECOMMENDED_TEMPERATURE: f32 = 0.0;
+/// Flow-integration steps of [`GenerateConfig::recommended`].
+pub const RECOMMENDED_FLOW_STEPS: usize = 10;
+
+/// Which observation is fed back and which actions are recorded.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FeedbackLoop {
+    /// Paper Algorithm 1: the WAM is queried at every step `t`; the input is the seed frame for
+    /// `t < H`, afterwards the observation predicted at step `t - H`; the step records the chunk's
+    /// *first* action. The fed-back frame shows the outcome of a whole chunk of which only one
+    /// action was recorded, so frames and recorded actions describe different motions.
+    #[default]
+    Paper,
+    /// Chunk-consistent: one query per block of H = [`crate::wam::CHUNK`] steps; block 0 reads the
+    /// seed's first frame, block `b > 0` the observation block `b - 1` predicted; *all* H actions of
+    /// the chunk are recorded, so the frame fed back to block `b` is the predicted outcome of exactly
+    /// the actions recorded before it. The block's frame stands for each of its H steps
+    /// ([`super::PseudoTrajectory::frame_stride`] = H) and its value, which is also what the
+    /// termination rule reads for each of them; a trajectory ends after the block that satisfied it.
+    Chunk,
+}
+
+impl FeedbackLoop {
+    /// The command-line name (`paper`, `chunk`).
+    pub fn name(self) -> &'static str {
+        match self {
+            FeedbackLoop::Paper => "paper",
+            FeedbackLoop::Chunk => "chunk",
+        }
+    }
+
+    /// Steps covered by one query (1 for the paper's loop, H for the chunk loop).
+    pub fn stride(self) -> usize {
+        match self {
+            FeedbackLoop::Paper => 1,
+            FeedbackLoop::Chunk => crate::wam::CHUNK,
+        }
+    }
+}
+
+impl std::str::FromStr for FeedbackLoop {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<FeedbackLoop> {
+        match s {
+            "paper" => Ok(FeedbackLoop::Paper),
+            "chunk" => Ok(FeedbackLoop::Chunk),
+            _ => {
+                Err(Error::InvalidArgument(format!("unknown feedback loop `{s}` (expected paper or chunk)")))
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for FeedbackLoop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
 
 /// How pseudo-trajectories are generated (paper Algorithm 1 and its termination rule).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GenerateConfig {
+    /// Which observation is fed back and which actions are recorded (the paper's loop by default).
+    #[serde(default)]
+    pub feedback: FeedbackLoop,
     /// Maximum horizon T_max: a trajectory has at most this many steps.
     pub t_max: usize,
-    /// Termination window: the last `window` values are examined.
+    /// Termination window: the last `window` values are examined (one value per step; in the chunk
+    /// loop every step of a block carries the block's value, so a window of at most H steps asks
+    /// the last block's value alone).
     pub window: usize,
     /// Every value of the window must be strictly greater than this.
     pub threshold: f32,
@@ -44,6 +110,7 @@ impl Default for GenerateConfig {
     /// The paper's settings: T_max 200, window 3, threshold 0.99, reach 1.0, N = 10, no best-of.
     fn default() -> Self {
         GenerateConfig {
+            feedback: FeedbackLoop::Paper,
             t_max: DEFAULT_T_MAX,
             window: DEFAULT_WINDOW,
             threshold: DEFAULT_THRESHOLD,
@@ -57,6 +124,38 @@ impl Default for GenerateConfig {
 }
 
 impl GenerateConfig {
+    /// The best-measured generator (`docs/results/replay-fidelity.md`): the chunk-consistent loop
+    /// ([`FeedbackLoop::Chunk`]) sampling at temperature [`RECOMMENDED_TEMPERATURE`] with
+    /// [`RECOMMENDED_FLOW_STEPS`] flow steps, the paper's termination rule, T_max and N. The default
+    /// of `regen generate` and of the browser page, and the generator of the continual method
+    /// `regen-chunk`.
+    pub fn recommended() -> GenerateConfig {
+        GenerateConfig {
+            feedback: FeedbackLoop::Chunk,
+            predict: PredictOptions {
+                steps: RECOMMENDED_FLOW_STEPS,
+                temperature: RECOMMENDED_TEMPERATURE,
+                ..PredictOptions::default()
+            },
+            ..GenerateConfig::default()
+        }
+    }
+
+    /// `self` with the loop and the sampling of [`Self::recommended`] (noise seed, horizon, rule,
+    /// replays and batch kept).
+    pub fn with_recommended_generator(self) -> GenerateConfig {
+        let r = GenerateConfig::recommended();
+        GenerateConfig {
+            feedback: r.feedback,
+            predict: PredictOptions {
+                steps: r.predict.steps,
+                temperature: r.predict.temperature,
+                ..self.predict
+            },
+            ..self
+        }
+    }
+
     /// Checks the configuration: positive horizon, window, best-of, replays and batch; a window no
     /// longer than the horizon; threshold and reach finite and within [0, 1]; a finite, non-negative
     /// temperature.
@@ -72,6 +171,13 @@ impl GenerateConfig {
             return bad(format!(
                 "the termination window ({}) is longer than t_max ({}): no trajectory could stop early",
                 self.window, self.t_max
+            ));
+        }
+        if self.feedback == FeedbackLoop::Chunk && self.t_max <= crate::wam::CHUNK {
+            return bad(format!(
+                "the chunk loop needs t_max > {0} (one block of {0} steps and its terminal step), got {1}",
+                crate::wam::CHUNK,
+                self.t_max
             ));
         }
         for (name, v) in [("threshold", self.threshold), ("reach", self.reach)] {

@@ -9,7 +9,7 @@
 //! drop out. Every row's noise comes from [`step_seed`] alone, so the result equals the literal loop
 //! of [`super::generate_naive`].
 
-use super::config::{GenerateConfig, clean_value};
+use super::config::{FeedbackLoop, GenerateConfig, clean_value};
 use super::seeds::{Chain, Seed, step_seed};
 use super::trajectory::{PseudoStep, PseudoTrajectory};
 use crate::data::Observation;
@@ -133,14 +133,47 @@ pub(super) fn record(
     (pred.future, traj.steps.len() >= cfg.t_max)
 }
 
+/// The action of a chunk loop's terminal step: no motion, the gripper as last commanded.
+pub(super) fn hold(last: &[f32; 7]) -> [f32; 7] {
+    [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, last[6]]
+}
+
+/// Records one block of the chunk loop starting at step `t0` (input `obs`, chosen prediction): the
+/// chunk's actions, all with the block's input frame and value. When the trajectory is complete
+/// (termination window satisfied, or no room for another block and the terminal
+/// step within `t_max`; every step of the block carries its value) the terminal step is appended (the predicted outcome frame, a hold action)
+/// and `None` is returned; otherwise the predicted future, the next block's input.
+pub(super) fn record_block(
+    cfg: &GenerateConfig,
+    traj: &mut PseudoTrajectory,
+    values: &mut Vec<f32>,
+    obs: Observation,
+    pred: Prediction,
+) -> Option<Observation> {
+    let value = clean_value(pred.value);
+    let last = *pred.actions.last().expect("non-empty chunk (checked by predict)");
+    for j in 0..CHUNK {
+        let action = pred.actions.get(j).copied().unwrap_or(last);
+        traj.steps.push(PseudoStep { obs: obs.clone(), action, value });
+    }
+    values.extend(std::iter::repeat_n(value, CHUNK));
+    traj.stopped_by_value = cfg.terminates(values);
+    if traj.stopped_by_value || traj.steps.len() + CHUNK + 1 > cfg.t_max {
+        traj.steps.push(PseudoStep { obs: pred.future, action: hold(&last), value });
+        return None;
+    }
+    Some(pred.future)
+}
+
 /// An empty trajectory for `chain`.
-pub(super) fn start(chain: &Chain, seeds: &[Seed]) -> PseudoTrajectory {
+pub(super) fn start(cfg: &GenerateConfig, chain: &Chain, seeds: &[Seed]) -> PseudoTrajectory {
     PseudoTrajectory {
         task: chain.task,
         instruction: chain.instruction.clone(),
         replay: chain.replay,
         seed_index: chain.seed,
         seed: seeds[chain.seed].origin.clone(),
+        frame_stride: cfg.feedback.stride(),
         steps: Vec::new(),
         stopped_by_value: false,
     }
@@ -181,7 +214,7 @@ impl Generator {
         let states = chains
             .iter()
             .map(|c| ChainState {
-                traj: start(c, &seeds),
+                traj: start(&cfg, c, &seeds),
                 values: Vec::new(),
                 futures: Vec::new(),
                 finished: false,
@@ -237,6 +270,50 @@ impl Generator {
         if self.is_done() {
             return Ok(false);
         }
+        match self.cfg.feedback {
+            FeedbackLoop::Paper => self.step_paper(model)?,
+            FeedbackLoop::Chunk => self.step_chunk(model)?,
+        }
+        Ok(true)
+    }
+
+    /// One block of the chunk loop: one query per live chain.
+    fn step_chunk(&mut self, model: &dyn WorldActionModel) -> Result<()> {
+        let (cfg, t0, chains) = (&self.cfg, self.t0, &self.chains);
+        let live: Vec<usize> = (0..self.states.len()).filter(|&i| !self.states[i].finished).collect();
+        // Block 0 reads the seed's first frame (the scene the grounded re-execution starts from),
+        // block b > 0 the outcome block b - 1 predicted.
+        let inputs: Vec<Observation> = live
+            .iter()
+            .map(|&i| match self.states[i].futures.pop() {
+                Some(f) if t0 > 0 => f,
+                _ => self.seeds[chains[i].seed].frames[0].clone(),
+            })
+            .collect();
+        let rows: Vec<Row<'_>> =
+            live.iter().zip(&inputs).flat_map(|(&i, o)| step_rows(cfg, &chains[i], t0, o)).collect();
+        let mut preds = predict(model, cfg, &rows)?.into_iter();
+        self.progress.rows += rows.len();
+        drop(rows);
+        for (i, obs) in live.into_iter().zip(inputs) {
+            let s = &mut self.states[i];
+            let samples: Vec<Prediction> = preds.by_ref().take(self.cfg.best_of).collect();
+            let before = s.traj.steps.len();
+            match record_block(&self.cfg, &mut s.traj, &mut s.values, obs, best(samples)) {
+                Some(future) => s.futures.push(future),
+                None => {
+                    s.finished = true;
+                    self.progress.finished += 1;
+                }
+            }
+            self.progress.steps += s.traj.steps.len() - before;
+        }
+        self.t0 = t0 + CHUNK;
+        Ok(())
+    }
+
+    /// One block of H steps of the paper's loop.
+    fn step_paper(&mut self, model: &dyn WorldActionModel) -> Result<()> {
         let (cfg, t0, chains) = (&self.cfg, self.t0, &self.chains);
         let t1 = (t0 + CHUNK).min(cfg.t_max);
         let live: Vec<usize> = (0..self.states.len()).filter(|&i| !self.states[i].finished).collect();
@@ -282,7 +359,7 @@ impl Generator {
             }
         }
         self.t0 = t1;
-        Ok(true)
+        Ok(())
     }
 
     /// The trajectories, in chain order (unfinished chains as far as they got).

@@ -15,10 +15,16 @@
 //!
 //! Per trajectory: grounded success (the previous task's goal held after some step), imagined
 //! success (the value rule stopped it), and the PSNR of the imagined frames (the inputs o_in_t for
-//! `t >= H`) against the frames rendered at the same steps of the re-execution (both cameras).
+//! `t >= H`; with a frame stride, only the steps that hold a frame of their own) against the frames
+//! rendered at the same steps of the re-execution (both cameras). The diagnosis adds, for every
+//! frame step (seed frames included), each camera's PSNR and the distance between the end-effector
+//! position the frame's proprio says and the re-executed one ([`StepCheck`]), the first imagined
+//! step at which that distance exceeds [`DIVERGE_M`], and the per-step means over trajectories
+//! ([`CurvePoint`]).
 
 use serde::{Deserialize, Serialize};
 
+use super::seeds::SeedOrigin;
 use super::trajectory::PseudoTrajectory;
 use crate::data::psnr;
 use crate::error::{Error, Result};
@@ -40,6 +46,38 @@ pub enum SeededFrom {
         /// Train init-state index.
         index: usize,
     },
+}
+
+/// End-effector distance (m) past which an imagined step counts as having left the re-execution.
+pub const DIVERGE_M: f32 = 0.05;
+
+/// One frame step of a grounded trajectory: how far the frame the WAM was fed (a seed frame for
+/// `t < H` in the paper's loop, its own prediction afterwards) is from the re-execution.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StepCheck {
+    /// Step index.
+    pub t: usize,
+    /// Agentview PSNR against the re-execution's render of the state before step `t`, dB.
+    pub psnr_agentview: f32,
+    /// Wrist PSNR, dB.
+    pub psnr_wrist: f32,
+    /// Distance between the frame's end-effector position (its proprio) and the re-executed one, m.
+    pub ee_error: f32,
+}
+
+/// The mean of every trajectory's [`StepCheck`] at one step.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CurvePoint {
+    /// Step index.
+    pub t: usize,
+    /// Trajectories that have a frame at this step.
+    pub count: usize,
+    /// Mean agentview PSNR, dB.
+    pub psnr_agentview: f64,
+    /// Mean wrist PSNR, dB.
+    pub psnr_wrist: f64,
+    /// Mean end-effector distance, m.
+    pub ee_error: f64,
 }
 
 /// The grounded check of one pseudo-trajectory.
@@ -65,6 +103,10 @@ pub struct GroundedTrajectory {
     pub psnr_wrist: Option<f64>,
     /// Mean over both cameras (`null` when the trajectory has no step `t >= H`).
     pub psnr: Option<f64>,
+    /// The first imagined step (`t >= H`) whose end-effector distance exceeds [`DIVERGE_M`].
+    pub diverged_at: Option<usize>,
+    /// Every frame step, in order.
+    pub per_step: Vec<StepCheck>,
 }
 
 /// Aggregates of one task.
@@ -80,6 +122,10 @@ pub struct TaskGrounded {
     pub grounded_success_rate: f64,
     /// Mean of the trajectories' PSNR (those that have one).
     pub psnr: Option<f64>,
+    /// Mean agentview PSNR (t >= H), dB.
+    pub psnr_agentview: Option<f64>,
+    /// Mean wrist PSNR (t >= H), dB.
+    pub psnr_wrist: Option<f64>,
 }
 
 /// The result of [`ground`].
@@ -99,6 +145,16 @@ pub struct GroundedReport {
     pub imagined_only_rate: f64,
     /// Mean of the trajectories' PSNR (those that have one), dB.
     pub psnr: Option<f64>,
+    /// Mean agentview PSNR (t >= H), dB.
+    pub psnr_agentview: Option<f64>,
+    /// Mean wrist PSNR (t >= H), dB.
+    pub psnr_wrist: Option<f64>,
+    /// Fraction whose imagined end effector left the re-executed one by more than [`DIVERGE_M`].
+    pub diverged_rate: f64,
+    /// Median of the divergence steps of those that diverged.
+    pub median_diverged_at: Option<usize>,
+    /// Per-step means over the trajectories (every step that at least one trajectory has a frame at).
+    pub curve: Vec<CurvePoint>,
     /// How many were re-executed in a fallback world (not the seed's scene).
     pub fallback_worlds: usize,
     /// Per task, by task id.
@@ -132,9 +188,9 @@ fn state_names(s: &SimState) -> Vec<String> {
     v
 }
 
-/// The world to re-execute `tr` in, for previous task `prev` (see the [module docs](self)).
-pub fn grounding_world(suite: Suite, prev: &Task, tr: &PseudoTrajectory) -> Result<(World, SeededFrom)> {
-    let origin = &tr.seed;
+/// The world to re-execute a trajectory seeded from `origin` in, for previous task `prev` (see the
+/// [module docs](self)).
+pub fn grounding_world(suite: Suite, prev: &Task, origin: &SeedOrigin) -> Result<(World, SeededFrom)> {
     let index = origin.init.map(|i| i.index % TRAIN_INITS).unwrap_or(0);
     let prev_world = prev.build_world(suite.init_state(TaskId(prev.id), Split::Train, index)?);
     if let Some(init) = origin.init {
@@ -173,6 +229,8 @@ pub struct Reexecution {
     pub seeded_from: SeededFrom,
     /// The state before each step, one per trajectory step.
     pub states: Vec<SimState>,
+    /// The proprio before each step.
+    pub proprio: Vec<[f32; 9]>,
     /// The first step after which the goal held.
     pub grounded_step: Option<usize>,
 }
@@ -180,7 +238,7 @@ pub struct Reexecution {
 /// Re-executes `tr`'s actions in [`grounding_world`] without rendering.
 pub fn reexecute(suite: Suite, tr: &PseudoTrajectory) -> Result<Reexecution> {
     let prev = suite.task(TaskId(tr.task))?;
-    let (world, seeded_from) = grounding_world(suite, &prev, tr)?;
+    let (world, seeded_from) = grounding_world(suite, &prev, &tr.seed)?;
     Ok(reexecute_in(world, seeded_from, &prev, tr))
 }
 
@@ -203,15 +261,17 @@ pub fn reexecute_in(
     tr: &PseudoTrajectory,
 ) -> Reexecution {
     let mut states = Vec::with_capacity(tr.len());
+    let mut proprio = Vec::with_capacity(tr.len());
     let mut grounded_step = None;
     for (t, s) in tr.steps.iter().enumerate() {
         states.push(world.state());
+        proprio.push(world.proprio());
         world.step(&Action(s.action));
         if grounded_step.is_none() && prev.success(&world) {
             grounded_step = Some(t);
         }
     }
-    Reexecution { world, seeded_from, states, grounded_step }
+    Reexecution { world, seeded_from, states, proprio, grounded_step }
 }
 
 /// Re-executes one trajectory (see the [module docs](self)).
@@ -227,16 +287,30 @@ pub async fn ground_one(
             renderer.res()
         )));
     }
-    let Reexecution { mut world, seeded_from, states, grounded_step } = reexecute(suite, tr)?;
-    let late = states.get(CHUNK..).unwrap_or(&[]);
-    let frames = render_states(&mut world, late, renderer).await?;
-    let imagined = tr.steps.iter().skip(CHUNK);
-    let pairs: Vec<(f64, f64)> = imagined
+    let Reexecution { mut world, seeded_from, states, proprio, grounded_step } = reexecute(suite, tr)?;
+    let stride = tr.frame_stride.max(1);
+    let picks: Vec<usize> = (0..tr.len()).step_by(stride).collect();
+    let picked: Vec<SimState> = picks.iter().map(|&t| states[t].clone()).collect();
+    let frames = render_states(&mut world, &picked, renderer).await?;
+    let per_step: Vec<StepCheck> = picks
+        .iter()
         .zip(&frames)
-        .map(|(s, (a, w))| (f64::from(psnr(&s.obs.agentview, a)), f64::from(psnr(&s.obs.wrist, w))))
+        .map(|(&t, (a, w))| {
+            let s = &tr.steps[t];
+            let (p, q) = (&s.obs.proprio, &proprio[t]);
+            let ee_error = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
+            StepCheck {
+                t,
+                psnr_agentview: psnr(&s.obs.agentview, a),
+                psnr_wrist: psnr(&s.obs.wrist, w),
+                ee_error,
+            }
+        })
         .collect();
-    let psnr_agentview = mean(pairs.iter().map(|p| p.0));
-    let psnr_wrist = mean(pairs.iter().map(|p| p.1));
+    let late = || per_step.iter().filter(|c| c.t >= CHUNK);
+    let psnr_agentview = mean(late().map(|c| f64::from(c.psnr_agentview)));
+    let psnr_wrist = mean(late().map(|c| f64::from(c.psnr_wrist)));
+    let diverged_at = late().find(|c| c.ee_error > DIVERGE_M).map(|c| c.t);
     Ok(GroundedTrajectory {
         task: tr.task,
         replay: tr.replay,
@@ -248,6 +322,8 @@ pub async fn ground_one(
         psnr_agentview,
         psnr_wrist,
         psnr: psnr_agentview.zip(psnr_wrist).map(|(a, w)| 0.5 * (a + w)),
+        diverged_at,
+        per_step,
     })
 }
 
@@ -278,6 +354,29 @@ pub fn ground_blocking(
     pollster::block_on(ground(suite, trajectories, renderer, on_progress))
 }
 
+/// The per-step means of `trajectories`' checks (see [`CurvePoint`]).
+fn curve(trajectories: &[GroundedTrajectory]) -> Vec<CurvePoint> {
+    let len = trajectories.iter().filter_map(|t| t.per_step.last()).map(|c| c.t + 1).max().unwrap_or(0);
+    let mut sums = vec![(0usize, 0.0f64, 0.0f64, 0.0f64); len];
+    for c in trajectories.iter().flat_map(|t| &t.per_step) {
+        let s = &mut sums[c.t];
+        *s = (
+            s.0 + 1,
+            s.1 + f64::from(c.psnr_agentview),
+            s.2 + f64::from(c.psnr_wrist),
+            s.3 + f64::from(c.ee_error),
+        );
+    }
+    sums.into_iter()
+        .enumerate()
+        .filter(|(_, s)| s.0 > 0)
+        .map(|(t, (n, a, w, e))| {
+            let n_f = n as f64;
+            CurvePoint { t, count: n, psnr_agentview: a / n_f, psnr_wrist: w / n_f, ee_error: e / n_f }
+        })
+        .collect()
+}
+
 /// Aggregates per-trajectory checks.
 pub fn report(suite: Suite, trajectories: Vec<GroundedTrajectory>) -> GroundedReport {
     let rate = |v: &[&GroundedTrajectory], f: &dyn Fn(&GroundedTrajectory) -> bool| {
@@ -297,9 +396,13 @@ pub fn report(suite: Suite, trajectories: Vec<GroundedTrajectory>) -> GroundedRe
                 imagined_success_rate: rate(&v, &|t| t.imagined_success),
                 grounded_success_rate: rate(&v, &|t| t.grounded_success),
                 psnr: mean(v.iter().filter_map(|t| t.psnr)),
+                psnr_agentview: mean(v.iter().filter_map(|t| t.psnr_agentview)),
+                psnr_wrist: mean(v.iter().filter_map(|t| t.psnr_wrist)),
             }
         })
         .collect();
+    let mut diverged: Vec<usize> = all.iter().filter_map(|t| t.diverged_at).collect();
+    diverged.sort_unstable();
     GroundedReport {
         suite,
         count: all.len(),
@@ -308,6 +411,11 @@ pub fn report(suite: Suite, trajectories: Vec<GroundedTrajectory>) -> GroundedRe
         agreement: rate(&all, &|t| t.imagined_success == t.grounded_success),
         imagined_only_rate: rate(&all, &|t| t.imagined_success && !t.grounded_success),
         psnr: mean(all.iter().filter_map(|t| t.psnr)),
+        psnr_agentview: mean(all.iter().filter_map(|t| t.psnr_agentview)),
+        psnr_wrist: mean(all.iter().filter_map(|t| t.psnr_wrist)),
+        diverged_rate: rate(&all, &|t| t.diverged_at.is_some()),
+        median_diverged_at: diverged.get(diverged.len() / 2).copied(),
+        curve: curve(&trajectories),
         fallback_worlds: all.iter().filter(|t| t.seeded_from != SeededFrom::Seed).count(),
         tasks,
         trajectories,

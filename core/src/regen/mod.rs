@@ -14,7 +14,12 @@
 //! - [`generate_naive`]: the literal step-by-step loop, one chain at a time (the reference);
 //! - both give identical trajectories: the noise of sample `k` of step `t` of a chain comes from
 //!   [`step_seed`]`(base, task, replay, t, k)` only, through [`WorldActionModel::predict_rows`];
+//! - two feedback loops ([`FeedbackLoop`]): the paper's (query every step, record the chunk's first
+//!   action, feed back the frame predicted H steps earlier) and the chunk-consistent one (one query
+//!   per H-step block, record all H actions, feed back the predicted outcome of exactly those);
 //! - optional best-of-N: N samples per step, the highest-valued kept ([`GenerateConfig::best_of`]);
+//! - [`generate_rendered`]: the control whose fed-back frames are the simulator's renders of the
+//!   recorded actions (the ceiling a perfect world model would give);
 //! - [`PseudoTrajectory::to_episode`] turns a trajectory into a `pseudo` [`crate::data::Episode`],
 //!   [`GenerateSummary`] counts them;
 //! - [`ground`] re-executes trajectories in the simulator ([`GroundedReport`]).
@@ -28,6 +33,7 @@ mod config;
 mod generate;
 mod grounded;
 mod naive;
+mod rendered;
 mod seeds;
 mod trajectory;
 
@@ -38,16 +44,20 @@ mod tests_grounded;
 
 pub use config::{
     DEFAULT_MAX_BATCH, DEFAULT_REACH, DEFAULT_REPLAYS, DEFAULT_T_MAX, DEFAULT_THRESHOLD, DEFAULT_WINDOW,
-    GenerateConfig, clean_value, terminates,
+    FeedbackLoop, GenerateConfig, RECOMMENDED_FLOW_STEPS, RECOMMENDED_TEMPERATURE, clean_value, terminates,
 };
 pub use generate::{GenerateProgress, Generator, generate};
 #[cfg(not(target_arch = "wasm32"))]
 pub use grounded::ground_blocking;
 pub use grounded::{
-    GroundedReport, GroundedTrajectory, Reexecution, SeededFrom, TaskGrounded, ground, ground_one,
-    grounding_world, reexecute, reexecute_in, report, same_scene, seed_world,
+    CurvePoint, DIVERGE_M, GroundedReport, GroundedTrajectory, Reexecution, SeededFrom, StepCheck,
+    TaskGrounded, ground, ground_one, grounding_world, reexecute, reexecute_in, report, same_scene,
+    seed_world,
 };
 pub use naive::generate_naive;
+pub use rendered::generate_rendered;
+#[cfg(not(target_arch = "wasm32"))]
+pub use rendered::generate_rendered_blocking;
 #[cfg(not(target_arch = "wasm32"))]
 pub use seeds::dagger_seeds_blocking;
 pub use seeds::{Chain, Seed, SeedOrigin, SeedPolicy, dagger_seeds, plan_chains, step_seed};

@@ -1,8 +1,10 @@
 //! The literal loop of paper Algorithm 1: one chain at a time, one step at a time (the reference
 //! that [`super::generate`] must equal).
 
-use super::config::GenerateConfig;
-use super::generate::{GenerateProgress, best, check_inputs, predict, record, start, step_rows};
+use super::config::{FeedbackLoop, GenerateConfig};
+use super::generate::{
+    GenerateProgress, best, check_inputs, predict, record, record_block, start, step_rows,
+};
 use super::seeds::{Chain, Seed};
 use super::trajectory::PseudoTrajectory;
 use crate::data::Observation;
@@ -19,6 +21,17 @@ use crate::wam::{CHUNK, WorldActionModel};
 ///     τ ∪= (o_in, ã_t); V_win.append(ṽ_t); t += 1
 /// ```
 ///
+/// and with [`FeedbackLoop::Chunk`] the chunk-consistent loop:
+///
+/// ```text
+/// t = 0; V_win = []; o_in = o_0 (the seed's first frame)
+/// loop:
+///     (ã_t:t+H, õ_t+H, ṽ_t) ~ π(· | o_in, l_i)
+///     τ ∪= (o_in, ã_t .. ã_t+H-1); V_win.append(ṽ_t); t += H
+///     if TERMINATE(V_win) or t + H + 1 > T_max: τ ∪= (õ_t, hold); stop
+///     o_in = õ_t
+/// ```
+///
 /// Same inputs, noise schedule and result as [`super::generate`]; `on_progress` follows the chains.
 pub fn generate_naive(
     model: &dyn WorldActionModel,
@@ -32,8 +45,28 @@ pub fn generate_naive(
     let mut out = Vec::with_capacity(chains.len());
     for chain in chains {
         let seed = &seeds[chain.seed];
-        let mut traj = start(chain, seeds);
+        let mut traj = start(cfg, chain, seeds);
         let mut values = Vec::new();
+        if cfg.feedback == FeedbackLoop::Chunk {
+            let mut o_in = seed.frames[0].clone();
+            let mut t = 0;
+            loop {
+                let samples = predict(model, cfg, &step_rows(cfg, chain, t, &o_in))?;
+                progress.rows += samples.len();
+                let before = traj.steps.len();
+                let next = record_block(cfg, &mut traj, &mut values, o_in, best(samples));
+                progress.steps += traj.steps.len() - before;
+                t += CHUNK;
+                match next {
+                    Some(o) => o_in = o,
+                    None => break,
+                }
+            }
+            out.push(traj);
+            progress.finished += 1;
+            on_progress(&progress);
+            continue;
+        }
         // predicted[t % H] holds õ_t: written at step t - H, read (and replaced) at step t.
         let mut predicted: Vec<Option<Observation>> = vec![None; CHUNK];
         let mut t = 0;

@@ -16,8 +16,8 @@ type Schedule = fn(&str, usize, u64) -> f32;
 
 /// A deterministic fake WAM whose predictions encode where they come from: the input's proprio[0]
 /// is its step index `t` (seed frames carry `t`), and the predicted future carries `t + H` there,
-/// the noise seed (mod 2^20) in proprio[2] and `t + H` in the first agentview pixel. The first
-/// action is `[t, seed mod 2^20, value, ...]`.
+/// the noise seed (mod 2^20) in proprio[2] and `t + H` in the first agentview pixel. Action `k` of
+/// the chunk is `[t, seed mod 2^20, value, k, 0, 0, k / H]`.
 struct Counter(Schedule);
 
 fn seed_tag(seed: u64) -> f32 {
@@ -71,8 +71,15 @@ impl WorldActionModel for Counter {
                 a0[0] = t as f32;
                 a0[1] = seed_tag(s);
                 a0[2] = value;
-                let mut actions = vec![[0.5; 7]; CHUNK];
-                actions[0] = a0;
+                // Action k of the chunk: [t, seed tag, value, k, 0, 0, k / H].
+                let actions = (0..CHUNK)
+                    .map(|k| {
+                        let mut a = a0;
+                        a[3] = k as f32;
+                        a[6] = k as f32 / CHUNK as f32;
+                        a
+                    })
+                    .collect();
                 Prediction { actions, future, value }
             })
             .collect())
@@ -180,6 +187,63 @@ fn the_input_at_t_is_the_seed_frame_then_the_prediction_made_at_t_minus_h() {
         vec![(0, 0), (0, 1), (4, 0), (4, 1)]
     );
     assert_eq!(trajs[2].instruction, Suite::Goal.instructions()[4]);
+}
+
+fn chunk_cfg(t_max: usize) -> GenerateConfig {
+    GenerateConfig { feedback: FeedbackLoop::Chunk, ..cfg(t_max) }
+}
+
+#[test]
+fn the_chunk_loop_records_the_actions_whose_outcome_the_fed_back_frame_predicts() {
+    let seeds = seeds(3);
+    let c = chunk_cfg(60);
+    let trajs = run(&Counter(never), &c, &seeds, &[0, 4]);
+    for tr in &trajs {
+        // Blocks at 0, 16, 32 (a fourth and its terminal step would pass 60), then the terminal step.
+        assert_eq!((tr.len(), tr.frame_stride, tr.stopped_by_value), (3 * CHUNK + 1, CHUNK, false));
+        let seed = &seeds[tr.seed_index];
+        for b in 0..3 {
+            let t0 = b * CHUNK;
+            let query = step_seed(c.predict.seed, tr.task, tr.replay, t0, 0);
+            for k in 0..CHUNK {
+                let s = &tr.steps[t0 + k];
+                assert_eq!(s.obs, tr.steps[t0].obs, "step {} holds its block's frame", t0 + k);
+                assert_eq!(s.action[0] as usize, t0, "step {} records the chunk queried at {t0}", t0 + k);
+                assert_eq!(s.action[3] as usize, k, "step {} records the chunk's action {k}", t0 + k);
+                assert_eq!(s.action[1], seed_tag(query));
+            }
+            // The frame of the next block (or the terminal step) is the outcome this query predicted.
+            let next = &tr.steps[t0 + CHUNK].obs;
+            assert_eq!(next.proprio[0] as usize, t0 + CHUNK);
+            assert_eq!(next.proprio[2], seed_tag(query), "block {b}'s outcome is fed back");
+        }
+        assert_eq!(tr.steps[0].obs, seed.frames[0], "block 0 reads the seed's first frame");
+        let last = tr.steps.last().unwrap();
+        assert_eq!(last.action, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, (CHUNK - 1) as f32 / CHUNK as f32], "hold");
+        let ep = tr.to_episode(Suite::Goal, 2);
+        assert_eq!(ep.meta.frame_stride, CHUNK as u32);
+        assert_eq!(read_episode(&episode_to_bytes(&ep).unwrap()).unwrap().meta.frame_stride, CHUNK as u32);
+    }
+    // Every step of a block carries its value: values 1.0 from t = 20 (task 0) are first read at
+    // the query of t = 32, which fills the window; the trajectory ends after that block.
+    let stop = run(&Counter(late_done), &chunk_cfg(200), &seeds, &[0, 3]);
+    assert!(stop.iter().all(|t| t.len() == 3 * CHUNK + 1 && t.stopped_by_value));
+    let one = GenerateConfig { window: 1, ..chunk_cfg(200) };
+    let fast = run(&Counter(|_, t, _| if t >= 16 { 1.0 } else { 0.5 }), &one, &seeds, &[1]);
+    assert!(fast.iter().all(|t| t.len() == 2 * CHUNK + 1 && t.stopped_by_value));
+    // Block-wise equals the literal loop with best-of and any batch size.
+    for (best_of, max_batch) in [(1, 1), (3, 5)] {
+        let c = GenerateConfig { best_of, max_batch, replays: 3, ..chunk_cfg(120) };
+        let trajs = run(&Counter(random_value), &c, &seeds, &[0, 2, 5]);
+        assert!(best_of == 1 || trajs.iter().any(|t| t.stopped_by_value));
+    }
+    // Too short for one block and its terminal step.
+    assert!(chunk_cfg(CHUNK).validate().is_err());
+    assert!(chunk_cfg(CHUNK + 1).validate().is_ok());
+    let short = run(&Counter(never), &chunk_cfg(CHUNK + 1), &seeds, &[1]);
+    assert!(short.iter().all(|t| t.len() == CHUNK + 1 && !t.stopped_by_value));
+    assert_eq!("chunk".parse::<FeedbackLoop>().unwrap(), FeedbackLoop::Chunk);
+    assert!("other".parse::<FeedbackLoop>().is_err());
 }
 
 #[test]

@@ -103,9 +103,62 @@ fn an_expert_oracle_imagines_the_expert_run_which_grounds_to_success() {
     assert_eq!(g.grounded_step, Some(run.len() - 1));
     assert_eq!(g.psnr, Some(100.0), "re-rendered frames equal the imagined ones");
     assert_eq!(report.tasks[0].task, 7);
+    assert!(g.per_step.iter().all(|c| c.ee_error < 1e-6 && c.psnr_wrist == 100.0), "no drift");
+    assert_eq!((g.per_step.len(), g.diverged_at, report.diverged_rate), (run.len(), None, 0.0));
+    assert_eq!(report.curve.len(), run.len());
+    assert_eq!((report.curve[5].t, report.curve[5].count), (5, 2));
     let v = serde_json::to_value(&report).unwrap();
     assert_eq!(v["trajectories"][0]["seeded_from"]["kind"], "seed");
     assert_eq!(serde_json::from_value::<GroundedReport>(v).unwrap(), report);
+
+    // The chunk loop: one query per block from the fed-back frame, every action of its chunk.
+    let chunk = GenerateConfig { feedback: FeedbackLoop::Chunk, window: 1, ..cfg };
+    let trajs = generate(&oracle, &chunk, &seeds, &chains, &mut |_| {}).unwrap();
+    let n = run.len();
+    for tr in &trajs {
+        let blocks = (tr.len() - 1) / CHUNK;
+        assert!(blocks * CHUNK >= n, "the oracle's blocks cover the expert run ({} steps)", tr.len());
+        for (t, s) in tr.steps[..blocks * CHUNK].iter().enumerate() {
+            assert_eq!(s.action, run.actions[t.min(n - 1)], "step {t}");
+            assert_eq!(s.obs, obs[(t - t % CHUNK).min(n - 1)], "step {t} holds its block's frame");
+        }
+    }
+    let report = ground_blocking(suite, &trajs, &mut r, &mut |_, _| {}).unwrap();
+    assert_eq!(report.grounded_success_rate, 1.0);
+    let g = &report.trajectories[0];
+    assert!(g.per_step.iter().all(|c| c.t % CHUNK == 0), "only the blocks' own frames are compared");
+    assert!(
+        g.per_step[..g.per_step.len() - 1].iter().all(|c| c.ee_error < 1e-6 && c.psnr_agentview == 100.0)
+    );
+
+    // Rendered feedback: the oracle recognises the renders of the recorded actions, so the control
+    // equals the imagined loop, action for action.
+    let rendered =
+        generate_rendered_blocking(&oracle, &chunk, suite, &seeds, &chains, &mut r, &mut |_| {}).unwrap();
+    for (a, b) in rendered.iter().zip(&trajs) {
+        assert_eq!(
+            a.steps.iter().map(|s| s.action).collect::<Vec<_>>(),
+            b.steps.iter().map(|s| s.action).collect::<Vec<_>>()
+        );
+    }
+    let control = ground_blocking(suite, &rendered, &mut r, &mut |_, _| {}).unwrap();
+    assert_eq!(control.grounded_success_rate, 1.0);
+    assert!(control.trajectories[0].per_step.iter().all(|c| c.ee_error < 1e-6 && c.psnr_wrist == 100.0));
+}
+
+#[test]
+fn an_imagined_hand_far_from_the_re_executed_one_counts_as_diverged() {
+    let suite = Suite::Goal;
+    let init = suite.init_state(TaskId(0), Split::Train, 0).unwrap();
+    let origin = SeedOrigin { task: 0, init: Some(init), state: None, init_id: Some(0) };
+    // Proprio zero: the imagined end effector sits at the base, far from the real hand.
+    let tr = still(1, origin, CHUNK + 4);
+    let mut r = renderer();
+    let report = ground_blocking(suite, &[tr], &mut r, &mut |_, _| {}).unwrap();
+    let g = &report.trajectories[0];
+    assert_eq!(g.diverged_at, Some(CHUNK), "the first imagined step is already off");
+    assert!(g.per_step.iter().all(|c| c.ee_error > DIVERGE_M));
+    assert_eq!((report.diverged_rate, report.median_diverged_at), (1.0, Some(CHUNK)));
 }
 
 /// A still trajectory of `len` zero-action steps of black frames for previous task `task`.
@@ -119,6 +172,7 @@ fn still(task: usize, origin: SeedOrigin, len: usize) -> PseudoTrajectory {
         seed_index: 0,
         seed: origin,
         steps: vec![step; len],
+        frame_stride: 1,
         stopped_by_value: false,
     }
 }

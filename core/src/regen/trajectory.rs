@@ -33,6 +33,10 @@ pub struct PseudoTrajectory {
     pub seed: SeedOrigin,
     /// The steps, at most `t_max`.
     pub steps: Vec<PseudoStep>,
+    /// Steps per imagined frame: step `t` holds an imagined (or seed) frame where `t % frame_stride
+    /// == 0`, the others repeat it. 1 for the paper's loop; H for the chunk loop, whose last step is
+    /// the terminal one (the last block's predicted outcome, a hold action).
+    pub frame_stride: usize,
     /// Whether the value rule stopped it (rather than `t_max`).
     pub stopped_by_value: bool,
 }
@@ -62,6 +66,7 @@ impl PseudoTrajectory {
             stage,
             success: self.stopped_by_value,
             control_hz: suite.control_hz(),
+            frame_stride: self.frame_stride as u32,
         };
         let steps = self
             .steps

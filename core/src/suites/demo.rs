@@ -163,6 +163,7 @@ impl ExpertRun {
             stage: 0,
             success: self.success,
             control_hz: task.suite.control_hz(),
+            frame_stride: 1,
         };
         Ok(Episode { meta, init_state: self.states.first().cloned(), steps })
     }

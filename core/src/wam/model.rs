@@ -317,7 +317,7 @@ impl CandleWam {
             proprio: batch.proprio.clone(),
             text: batch.text.clone(),
         };
-        Ok(FlowBatch { cond, x1, x0, t })
+        Ok(FlowBatch { cond, x1, x0, t, action_weight: batch.action_weight.clone() })
     }
 
     /// The weighted rectified-flow loss (a scalar) of explicit inputs.
@@ -334,7 +334,16 @@ impl CandleWam {
         let v = self.dit.forward(&fb.cond, &xt, &fb.t)?;
         let w = Tensor::from_vec(self.config.loss_entry_weights(b), (1, f), &self.device)?;
         let err = (v - (&fb.x1 - &fb.x0)?)?.sqr()?;
-        let loss = err.broadcast_mul(&w)?.sum_all()?;
+        let weighted = err.broadcast_mul(&w)?;
+        let loss = match &fb.action_weight {
+            None => weighted.sum_all()?,
+            Some(aw) => {
+                // The action entries scaled per row, the rest as they are.
+                let a = self.dit.layout().action_len();
+                let actions = weighted.narrow(1, 0, a)?.broadcast_mul(aw)?.sum_all()?;
+                (actions + weighted.narrow(1, a, f - a)?.sum_all()?)?
+            }
+        };
         let sums = err.detach().sum(0)?.to_vec1::<f32>()?;
         let l = self.dit.layout();
         let mean = |from: usize, len: usize| {
@@ -477,6 +486,8 @@ pub struct FlowBatch {
     pub x0: Tensor,
     /// Flow times `[B]` in [0, 1).
     pub t: Tensor,
+    /// Per-row weight of the action entries' loss `[B, 1]` (`None`: 1).
+    pub action_weight: Option<Tensor>,
 }
 
 impl Policy for CandleWam {

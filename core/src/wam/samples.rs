@@ -1,6 +1,7 @@
 //! Training samples for the WAM, built from [`Episode`]s.
 //!
-//! Sample `t` of an episode of `T` steps: the current observation (both cameras, proprio), the action
+//! Sample `t` of an episode of `T` steps (every step, or with a `frame_stride` of `s` every step
+//! `t % s == 0`, whose frame is its own): the current observation (both cameras, proprio), the action
 //! chunk `a_t .. a_{t+H-1}` (past the end, the last action repeats), the observation at the future frame
 //! `min(t + H, T - 1)` and the value target ([`super::value`]). Actions and proprio are normalised to
 //! [-1, 1] with the model's [`NormStats`].
@@ -43,6 +44,9 @@ pub struct Batch {
     pub future_proprio: Tensor,
     /// Value targets in [0, 1], `[B, 1]`.
     pub value: Tensor,
+    /// Weight of each sample's action loss `[B, 1]` (0: a failure that teaches the value and the
+    /// world model, not its actions; `None`: 1 for every sample).
+    pub action_weight: Option<Tensor>,
     /// Seed of the flow-matching noise and times drawn for this batch.
     pub seed: u64,
 }
@@ -66,6 +70,8 @@ struct Sample {
     instruction: u32,
     actions: [[f32; ACTION_DIM]; CHUNK],
     value: f32,
+    /// Whether the episode failed (its actions are imitated only with `imitate_failures`).
+    failed: bool,
 }
 
 /// Every sample of a set of episodes with the frozen encodings precomputed (see the module docs).
@@ -79,6 +85,7 @@ pub struct SampleSet {
     proprio: Vec<[f32; PROPRIO_DIM]>,
     samples: Vec<Sample>,
     instructions: Vec<String>,
+    imitate_failures: bool,
 }
 
 fn check_finite(values: &[f32], what: &str) -> Result<()> {
@@ -143,17 +150,23 @@ impl SampleSet {
                 .iter()
                 .map(|s| check_finite(&s.action, "action").map(|()| stats.normalize_action(&s.action)))
                 .collect::<Result<_>>()?;
+            let stride = ep.meta.frame_stride.max(1) as usize;
             for (t, step) in ep.steps.iter().enumerate() {
                 check_finite(&step.obs.proprio, "proprio")?;
                 proprio.push(stats.normalize_proprio(&step.obs.proprio));
                 let chunk = std::array::from_fn(|k| actions[(t + k).min(len - 1)]);
-                samples.push(Sample {
-                    frame: (base + t) as u32,
-                    future: (base + future_index(t, len, CHUNK)) as u32,
-                    instruction: instruction as u32,
-                    actions: chunk,
-                    value: value_target(t, len, ep.meta.success, CHUNK, GAMMA),
-                });
+                // A step between two distinct frames repeats the last one: its frame does not show
+                // the state its actions start from, so only the frames' own steps become samples.
+                if t % stride == 0 {
+                    samples.push(Sample {
+                        frame: (base + t) as u32,
+                        future: (base + future_index(t, len, CHUNK)) as u32,
+                        instruction: instruction as u32,
+                        actions: chunk,
+                        value: value_target(t, len, ep.meta.success, CHUNK, GAMMA),
+                        failed: !ep.meta.success,
+                    });
+                }
                 pending.push(step.obs.agentview.clone());
                 pending.push(step.obs.wrist.clone());
                 if pending.len() >= 2 * ENCODE_CHUNK {
@@ -190,7 +203,20 @@ impl SampleSet {
             proprio,
             samples,
             instructions,
+            imitate_failures: true,
         })
+    }
+
+    /// Whether the action chunks of failed episodes are imitated (`true`, the default) or only
+    /// their value target (0) and the world model's targets are learnt (`false`): a value head that
+    /// knows failure, from failed rollouts, without learning their actions.
+    pub fn set_imitate_failures(&mut self, imitate: bool) {
+        self.imitate_failures = imitate;
+    }
+
+    /// Samples of failed episodes.
+    pub fn failed_samples(&self) -> usize {
+        self.samples.iter().filter(|s| s.failed).count()
     }
 
     /// Number of samples (steps).
@@ -265,6 +291,12 @@ impl SampleSet {
                 &[b, PROPRIO_DIM],
             )?,
             value: host(picked.iter().map(|s| s.value).collect(), &[b, 1])?,
+            action_weight: match self.imitate_failures {
+                true => None,
+                false => {
+                    Some(host(picked.iter().map(|s| if s.failed { 0.0 } else { 1.0 }).collect(), &[b, 1])?)
+                }
+            },
             seed,
         })
     }

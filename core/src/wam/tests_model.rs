@@ -54,6 +54,7 @@ pub(crate) fn episode(len: usize, k: usize, success: bool, res: u32) -> Episode 
         stage: 0,
         success,
         control_hz: 20.0,
+        frame_stride: 1,
     };
     Episode { meta, init_state: None, steps }
 }
@@ -319,6 +320,34 @@ fn sample_set_targets_and_sampler() {
     assert!(set.sampler(0, 3).is_err());
 }
 
+#[test]
+fn a_frame_stride_keeps_only_the_steps_that_hold_their_own_frame() {
+    // A chunk-loop pseudo-trajectory: 2 blocks of H steps and the terminal step (2H + 1 steps).
+    let mut ep = episode(2 * CHUNK + 1, 0, true, 32);
+    ep.meta.frame_stride = CHUNK as u32;
+    let model = tiny_model(&[&ep]);
+    let set = model.sample_set(&[&ep]).unwrap();
+    assert_eq!(set.len(), 3, "samples at steps 0, H and 2H only");
+    let latents = set.frame_latents().unwrap();
+    let frame = |i: usize| latents.get(i).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let b = set.batch(&[0, 1, 2], 0).unwrap();
+    let stats = model.stats();
+    let acts = b.actions.to_vec3::<f32>().unwrap();
+    for (i, t) in [0, CHUNK, 2 * CHUNK].into_iter().enumerate() {
+        assert_eq!(acts[i][0], stats.normalize_action(&ep.steps[t].action), "sample {i} starts at step {t}");
+    }
+    // Sample 0 (step 0): the chunk 0..H-1, the future is the frame of step H (the next block's).
+    assert_eq!(acts[0][CHUNK - 1], stats.normalize_action(&ep.steps[CHUNK - 1].action));
+    let fut = |i: usize| b.future_latents.get(i).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    assert_eq!(fut(0), frame(CHUNK));
+    assert_eq!(fut(1), frame(2 * CHUNK));
+    // The terminal step looks at itself and targets value 1; the blocks before it discount.
+    assert_eq!(fut(2), frame(2 * CHUNK));
+    let v = b.value.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    assert_eq!(v[1..], [1.0, 1.0]);
+    assert!((v[0] - 0.99f32.powi(CHUNK as i32)).abs() < 1e-6);
+}
+
 #[cfg(not(target_arch = "wasm32"))]
 #[test]
 fn trains_and_predicts_on_a_rendered_expert_episode() {
@@ -451,6 +480,39 @@ fn loss_parts_weighted_mean_is_the_loss() {
         assert!([parts.action, parts.latent, parts.proprio, parts.value].iter().all(|p| *p > 0.0));
         assert_eq!(model.loss(&batch).unwrap().to_scalar::<f32>().unwrap(), loss);
     }
+}
+
+#[test]
+fn failures_teach_value_zero_without_their_actions() {
+    let (ok, failed) = (episode(12, 0, true, 32), episode(9, 2, false, 32));
+    let eps = [&ok, &failed];
+    let model = tiny_model(&eps);
+    let mut set = model.sample_set(&eps).unwrap();
+    assert_eq!(set.failed_samples(), 9);
+    // Samples 12.. are the failure's: value target 0, and by default their actions are imitated.
+    let rows = [12, 15, 20];
+    let b = set.batch(&rows, 5).unwrap();
+    assert!(b.action_weight.is_none());
+    assert!(b.value.flatten_all().unwrap().to_vec1::<f32>().unwrap().iter().all(|&v| v == 0.0));
+    let (full, parts) = model.loss_parts(&b).unwrap();
+    set.set_imitate_failures(false);
+    let masked = set.batch(&rows, 5).unwrap();
+    assert_eq!(
+        masked.action_weight.as_ref().unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+        [0.0; 3]
+    );
+    let (loss, same_parts) = model.loss_parts(&masked).unwrap();
+    assert_eq!(parts, same_parts, "the parts stay unweighted means");
+    // Without its action term the loss is the total of the other parts.
+    let w = &model.config().loss_weights;
+    let expect = parts.total(&LossWeights { action: 0.0, ..w.clone() }) * (w.latent + w.proprio + w.value)
+        / (w.action + w.latent + w.proprio + w.value);
+    let loss = loss.to_scalar::<f32>().unwrap();
+    assert!((loss - expect).abs() < 1e-5 * expect.max(1.0), "{loss} vs {expect}");
+    assert!(loss < full.to_scalar::<f32>().unwrap());
+    // A successful sample keeps its action loss.
+    let mixed = set.batch(&[0, 12], 5).unwrap();
+    assert_eq!(mixed.action_weight.unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap(), [1.0, 0.0]);
 }
 
 #[test]

@@ -9,7 +9,9 @@
 //! (`--batch` rows per model call). Writes, atomically, `OUT/<suite>/task<k>/pseudo<nnn>.mcap` (one
 //! `pseudo` episode per trajectory, with values) and `pseudo<nnn>.png` (a filmstrip: agentview every
 //! `--every` steps side by side, the wrist row under it). `--ground` re-executes every trajectory in
-//! the simulator and reports imagined vs grounded success and PSNR.
+//! the simulator and reports imagined vs grounded success, PSNR per camera and step and the
+//! end-effector drift (`OUT/<suite>/grounded.json`); `--control` adds the rendered-feedback control.
+//! `--loop chunk` (the default) is the chunk-consistent loop, `--loop paper` Algorithm 1.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -18,8 +20,9 @@ use anyhow::Context;
 use clap::Args;
 use regen_core::data::{Image, episode_to_bytes, read_episode};
 use regen_core::regen::{
-    GenerateConfig, GenerateSummary, GroundedReport, PseudoTrajectory, Seed, SeedPolicy,
-    dagger_seeds_blocking, generate, ground_blocking, plan_chains,
+    DIVERGE_M, FeedbackLoop, GenerateConfig, GenerateSummary, GroundedReport, PseudoTrajectory,
+    RECOMMENDED_FLOW_STEPS, RECOMMENDED_TEMPERATURE, Seed, SeedPolicy, dagger_seeds_blocking, generate,
+    generate_rendered_blocking, ground_blocking, plan_chains,
 };
 use regen_core::render::Renderer;
 use regen_core::suites::{Suite, TRAIN_INITS};
@@ -84,17 +87,29 @@ pub struct GenerateArgs {
     #[arg(long, default_value_t = 64, value_parser = parse_positive)]
     batch: usize,
     /// Denoising (flow-integration) steps per prediction (0 = the model's default).
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = RECOMMENDED_FLOW_STEPS)]
     steps: usize,
-    /// Scale of the initial noise (1 = as trained, 0 = the mean prediction).
-    #[arg(long, default_value_t = 1.0, value_parser = parse_noise)]
+    /// Scale of the initial noise (1 = as trained, 0 = the mean prediction; at 0 the replays of one
+    /// seed and task are identical, so they differ by their seeds alone).
+    #[arg(long, default_value_t = RECOMMENDED_TEMPERATURE, value_parser = parse_noise)]
     temperature: f32,
     /// Filmstrip stride: one frame every this many steps.
     #[arg(long, default_value_t = 8, value_parser = parse_positive)]
     every: usize,
-    /// Re-execute every trajectory in the simulator: grounded vs imagined success, PSNR.
+    /// Which loop generates: `chunk` (one query per 16-step chunk, all 16 actions recorded, the
+    /// predicted outcome of exactly those fed back) or `paper` (Algorithm 1: a query every step, its
+    /// first action recorded, the frame predicted 16 steps earlier fed back).
+    #[arg(long = "loop", value_name = "LOOP", default_value = "chunk")]
+    feedback: FeedbackLoop,
+    /// Re-execute every trajectory in the simulator: grounded vs imagined success, PSNR per camera
+    /// and step, end-effector drift; writes OUT/<suite>/grounded.json.
     #[arg(long)]
     ground: bool,
+    /// With --ground: also run the rendered-feedback control on the same seeds and noise (the loop
+    /// fed the simulator's render of the recorded actions instead of its own predictions: the
+    /// ceiling a perfect world model would give) and report it beside the imagined loop.
+    #[arg(long, requires = "ground")]
+    control: bool,
 }
 
 /// What `--json` prints.
@@ -116,6 +131,19 @@ struct Summary {
     steps_per_second: f64,
     files: Vec<String>,
     grounded: Option<GroundedReport>,
+    /// The rendered-feedback control (`--control`).
+    control: Option<GroundedReport>,
+}
+
+/// What `OUT/<suite>/grounded.json` holds.
+#[derive(Debug, Serialize)]
+struct GroundedFile<'a> {
+    model: &'a str,
+    suite: Suite,
+    config: &'a GenerateConfig,
+    seeds: usize,
+    imagined: &'a GroundedReport,
+    control: Option<&'a GroundedReport>,
 }
 
 /// `OUT/<suite>/task<k>/pseudo<nnn>`.
@@ -151,6 +179,7 @@ pub fn run(a: GenerateArgs, ui: &Ui) -> anyhow::Result<()> {
     let started = Instant::now();
     let prev: Vec<usize> = a.prev_tasks.resolve(a.model.suite)?.iter().map(|t| t.id).collect();
     let cfg = GenerateConfig {
+        feedback: a.feedback,
         t_max: a.t_max,
         window: a.window,
         threshold: a.threshold,
@@ -224,6 +253,33 @@ pub fn run(a: GenerateArgs, ui: &Ui) -> anyhow::Result<()> {
         }
         _ => None,
     };
+    let control = match &mut renderer {
+        Some(r) if a.control => {
+            let pb = ui.progress(chains.len() as u64, "control");
+            let rendered =
+                generate_rendered_blocking(&model, &cfg, a.model.suite, &seeds, &chains, r, &mut |p| {
+                    pb.set_position(p.finished as u64)
+                })?;
+            pb.finish_and_clear();
+            Some(ground_blocking(a.model.suite, &rendered, r, &mut |_, _| {})?)
+        }
+        _ => None,
+    };
+    if let Some(g) = &grounded {
+        let path = root.join("grounded.json");
+        let model_path = a.model.path.display().to_string();
+        let file = GroundedFile {
+            model: &model_path,
+            suite: a.model.suite,
+            config: &cfg,
+            seeds: seeds.len(),
+            imagined: g,
+            control: control.as_ref(),
+        };
+        let text = serde_json::to_vec_pretty(&file).context("cannot serialise the grounded report")?;
+        write_atomic(&path, &text).with_context(|| format!("cannot write {}", path.display()))?;
+        files.push(path.display().to_string());
+    }
     let summary = GenerateSummary::of(&trajs);
     let out = Summary {
         model: a.model.path.display().to_string(),
@@ -240,6 +296,7 @@ pub fn run(a: GenerateArgs, ui: &Ui) -> anyhow::Result<()> {
         seconds: started.elapsed().as_secs_f64(),
         files,
         grounded,
+        control,
     };
     ui.result(&out, || print_human(ui, &out))
 }
@@ -314,17 +371,28 @@ fn print_human(ui: &Ui, s: &Summary) {
             s.summary.trajectories, s.summary.steps, s.steps_per_second, s.summary.stopped_by_value, s.seconds, s.out
         ),
     );
-    if let Some(g) = &s.grounded {
-        let psnr = g.psnr.map(|p| format!("{p:.2} dB")).unwrap_or_else(|| "n/a".into());
-        ui.line(
-            None,
-            &format!(
-                "grounded success {:.1}%, imagined {:.1}%, agreement {:.1}%, PSNR {psnr}, {} in fallback worlds",
-                100.0 * g.grounded_success_rate,
-                100.0 * g.imagined_success_rate,
-                100.0 * g.agreement,
-                g.fallback_worlds
-            ),
-        );
+    for (name, g) in [("imagined loop", &s.grounded), ("rendered-feedback control", &s.control)] {
+        if let Some(g) = g {
+            ui.line(None, &grounded_line(name, g));
+        }
     }
+}
+
+/// One line of a grounded report.
+fn grounded_line(name: &str, g: &GroundedReport) -> String {
+    let db = |p: Option<f64>| p.map(|p| format!("{p:.2} dB")).unwrap_or_else(|| "n/a".into());
+    let at = g.median_diverged_at.map(|t| format!(" (median step {t})")).unwrap_or_default();
+    format!(
+        "{name}: grounded success {:.1}%, imagined {:.1}%, agreement {:.1}%, PSNR {} (agentview {}, wrist {}), \
+         end effector off by > {:.0} cm in {:.1}%{at}, {} in fallback worlds",
+        100.0 * g.grounded_success_rate,
+        100.0 * g.imagined_success_rate,
+        100.0 * g.agreement,
+        db(g.psnr),
+        db(g.psnr_agentview),
+        db(g.psnr_wrist),
+        100.0 * DIVERGE_M,
+        100.0 * g.diverged_rate,
+        g.fallback_worlds
+    )
 }

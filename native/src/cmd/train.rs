@@ -35,7 +35,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::args::{TaskList, parse_positive, parse_suite};
 use crate::errors::BadInput;
-use crate::model_io::{load_config, load_episodes, load_model_on, parse_device, save_model, write_atomic};
+use crate::model_io::{
+    load_config, load_episodes, load_failures, load_model_on, parse_device, save_model, write_atomic,
+};
 use crate::ui::Ui;
 
 /// `regen train`.
@@ -51,6 +53,11 @@ pub struct TrainArgs {
     /// suite's selected tasks are used).
     #[arg(long)]
     data: PathBuf,
+    /// Folder of failed episodes (e.g. `regen eval --save-rollouts` rollouts; only the failed
+    /// episodes of the suite's selected tasks are used): they teach the value head failure (target
+    /// 0) and the world model their dynamics, not their actions (their action loss is masked).
+    #[arg(long, value_name = "DIR")]
+    failures: Option<PathBuf>,
     /// Run folder (created; holds the checkpoints).
     #[arg(long)]
     out: PathBuf,
@@ -240,6 +247,9 @@ pub struct RunConfig {
     /// Snapshot interval (0: none).
     #[serde(default)]
     pub snapshot_every: usize,
+    /// Folder of failed episodes that teach value and dynamics only (`--failures`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failures: Option<PathBuf>,
 }
 
 /// `progress.json` and the `--json` summary.
@@ -312,7 +322,23 @@ pub fn run(a: TrainArgs, ui: &Ui) -> anyhow::Result<()> {
         ))
         .into());
     }
-    let refs: Vec<&Episode> = episodes.iter().collect();
+    let failures = match &cfg.failures {
+        Some(dir) => {
+            let f = load_failures(dir, &cfg.suite, &cfg.tasks)?;
+            if f.is_empty() {
+                return Err(BadInput(format!(
+                    "no failed {} episode of tasks {:?} under {}",
+                    cfg.suite,
+                    cfg.tasks,
+                    dir.display()
+                ))
+                .into());
+            }
+            f
+        }
+        None => Vec::new(),
+    };
+    let refs: Vec<&Episode> = episodes.iter().chain(&failures).collect();
     let device = a.device.clone();
     let latest = if resumed { latest_checkpoint(&a.out)? } else { None };
     let (model, progress, optim_state) = match latest {
@@ -342,7 +368,7 @@ pub fn run(a: TrainArgs, ui: &Ui) -> anyhow::Result<()> {
         None,
         &format!("encoding {} episodes ({} augmented copies)...", refs.len(), cfg.augment.copies),
     );
-    let set = SampleSet::build_augmented(
+    let mut set = SampleSet::build_augmented(
         &refs,
         model.stats(),
         model.tokenizer(),
@@ -351,6 +377,17 @@ pub fn run(a: TrainArgs, ui: &Ui) -> anyhow::Result<()> {
         &cfg.augment,
         cfg.seed,
     )?;
+    set.set_imitate_failures(cfg.failures.is_none());
+    if cfg.failures.is_some() {
+        ui.notice(
+            None,
+            &format!(
+                "{} failed episodes: {} samples teach value and dynamics only",
+                failures.len(),
+                set.failed_samples()
+            ),
+        );
+    }
     ui.notice(
         None,
         &format!(
@@ -485,6 +522,7 @@ fn requested_config(a: &TrainArgs, tasks: &[usize]) -> anyhow::Result<RunConfig>
         model,
         norm: a.norm,
         snapshot_every: a.snapshot_every,
+        failures: a.failures.clone(),
     })
 }
 

@@ -1,24 +1,35 @@
 //! Recurrent generative replay: the previous stage's model imagines the previous tasks, seeded by
 //! the new task's real frames (ReGen) or by the previous tasks' rendered initial scenes
-//! (ReGen-dagger); the imagined actions are also re-executed in the simulator (grounding) to
+//! (ReGen-dagger), with the paper's loop or the chunk-consistent one (ReGen-chunk); the imagined actions are also re-executed in the simulator (grounding) to
 //! measure how real the replay is.
 
 use super::super::Strategy;
 use super::super::plugin::{ContinualStrategy, Replay};
 use super::super::runner::StageContext;
 use crate::error::Result;
-use crate::regen::{Seed, SeedPolicy, dagger_seeds_blocking, generate, ground_blocking, plan_chains};
+use crate::regen::{
+    FeedbackLoop, GenerateConfig, Seed, SeedPolicy, dagger_seeds_blocking, generate, ground_blocking,
+    plan_chains,
+};
 use crate::wam::CandleWam;
 
-/// ReGen (`dagger: false`) or ReGen-dagger (`dagger: true`).
+/// ReGen (`dagger: false`, the paper's loop), ReGen-dagger (`dagger: true`) or ReGen-chunk
+/// (`dagger: false`, [`FeedbackLoop::Chunk`]).
 pub struct GenerativeReplay {
     /// Seed from the previous tasks' own initial scenes instead of the new task's demonstrations.
     pub dagger: bool,
+    /// The generation loop: [`FeedbackLoop::Paper`] keeps the stage config's sampling,
+    /// [`FeedbackLoop::Chunk`] takes [`GenerateConfig::recommended`]'s.
+    pub feedback: FeedbackLoop,
 }
 
 impl ContinualStrategy for GenerativeReplay {
     fn kind(&self) -> Strategy {
-        if self.dagger { Strategy::RegenDagger } else { Strategy::Regen }
+        match (self.dagger, self.feedback) {
+            (true, _) => Strategy::RegenDagger,
+            (false, FeedbackLoop::Paper) => Strategy::Regen,
+            (false, FeedbackLoop::Chunk) => Strategy::RegenChunk,
+        }
     }
 
     fn replay(&mut self, model: &CandleWam, ctx: &mut StageContext<'_>) -> Result<Replay> {
@@ -42,6 +53,12 @@ impl ContinualStrategy for GenerativeReplay {
         (ctx.log)(&format!("{name} stage {}: generating {} pseudo-trajectories", ctx.stage, chains.len()));
         let mut gen_cfg = c.generate;
         gen_cfg.predict.seed = c.seed.wrapping_add(ctx.stage as u64);
+        // ReGen and ReGen-dagger keep the protocol's sampling and the paper's loop; ReGen-chunk is
+        // the recommended generator (the chunk loop and its sampling).
+        let gen_cfg = match self.feedback {
+            FeedbackLoop::Paper => GenerateConfig { feedback: FeedbackLoop::Paper, ..gen_cfg },
+            FeedbackLoop::Chunk => gen_cfg.with_recommended_generator(),
+        };
         let trajectories = generate(model, &gen_cfg, &seeds, &chains, &mut |_| {})?;
         let successes = trajectories.iter().filter(|t| t.stopped_by_value).count();
         (ctx.log)(&format!("{name} stage {}: grounding", ctx.stage));

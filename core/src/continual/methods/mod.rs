@@ -20,6 +20,7 @@ use super::plugin::ContinualStrategy;
 use super::runner::ContinualConfig;
 use super::{Ewc, PackNet, Strategy};
 use crate::error::Result;
+use crate::regen::FeedbackLoop;
 use crate::wam::CandleWam;
 
 impl Strategy {
@@ -45,8 +46,13 @@ impl Strategy {
             })),
             Strategy::Er => Box::new(ExperienceReplay),
             Strategy::Rar => Box::new(RolloutReplay),
-            Strategy::Regen => Box::new(GenerativeReplay { dagger: false }),
-            Strategy::RegenDagger => Box::new(GenerativeReplay { dagger: true }),
+            Strategy::Regen => Box::new(GenerativeReplay { dagger: false, feedback: FeedbackLoop::Paper }),
+            Strategy::RegenDagger => {
+                Box::new(GenerativeReplay { dagger: true, feedback: FeedbackLoop::Paper })
+            }
+            Strategy::RegenChunk => {
+                Box::new(GenerativeReplay { dagger: false, feedback: FeedbackLoop::Chunk })
+            }
         })
     }
 }

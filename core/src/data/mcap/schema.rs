@@ -344,7 +344,8 @@ pub const META_SCHEMA: &str = r##"{
         "source": { "type": "string", "enum": ["demo", "rollout", "pseudo"] },
         "stage": { "type": "integer", "minimum": 0, "description": "Continual-learning stage" },
         "success": { "type": "boolean" },
-        "control_hz": { "type": "number", "exclusiveMinimum": 0, "description": "Control rate, Hz" }
+        "control_hz": { "type": "number", "exclusiveMinimum": 0, "description": "Control rate, Hz" },
+        "frame_stride": { "type": "integer", "minimum": 1, "description": "Steps per distinct frame (absent: 1)" }
       },
       "required": ["instruction", "suite", "task", "init_id", "source", "stage", "success", "control_hz"]
     },

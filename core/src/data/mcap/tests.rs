@@ -62,6 +62,7 @@ pub(crate) fn synthetic(n: usize, side: u32, values: bool, states: bool, seed: u
             stage: 2,
             success: true,
             control_hz: 20.0,
+            frame_stride: 1,
         },
         init_state: states.then(|| state(&mut rng, 0)),
         steps,

@@ -297,7 +297,7 @@ fn run_workers(a: &ContinualArgs, p: &Protocol, ui: &Ui) -> anyhow::Result<Vec<S
     let pb = ui.progress(total, "continual");
     // The longest (generating, then simulator-replay and PackNet) methods start first.
     let cost = |m: &Strategy| match m {
-        Strategy::Regen | Strategy::RegenDagger => 0,
+        Strategy::Regen | Strategy::RegenDagger | Strategy::RegenChunk => 0,
         Strategy::PackNet | Strategy::Rar => 1,
         _ => 2,
     };
