@@ -98,7 +98,9 @@ fn generates_pseudo_episodes_filmstrips_and_a_grounded_summary() {
         }
     }
     assert_eq!(total as u64, steps);
-    assert_eq!(r["files"].as_array().unwrap().len(), 8);
+    let files = r["files"].as_array().unwrap();
+    assert_eq!(files.len(), 9, "4 MCAP, 4 PNG and the grounded report");
+    assert!(files[8].as_str().unwrap().ends_with("goal/grounded.json"));
 
     // Same arguments, same trajectories.
     let again = json_ok(&args);
@@ -149,6 +151,93 @@ fn generates_pseudo_episodes_filmstrips_and_a_grounded_summary() {
     );
     assert!(line.contains("cannot be used with"), "{line}");
     assert_fails(&[&both[..], &["--seed-episode", "/nonexistent/regen.mcap"]].concat(), 2);
+}
+
+#[test]
+fn both_loops_report_beside_their_rendered_feedback_control() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = tiny_checkpoint(dir.path());
+    let data = dir.path().join("demos");
+    demos(&data, "1");
+    for (name, stride) in [("chunk", 16), ("paper", 1)] {
+        let out = dir.path().join(name);
+        let r = json_ok(&[
+            "--json",
+            "generate",
+            "--model",
+            model.to_str().unwrap(),
+            "--suite",
+            "goal",
+            "--prev-tasks",
+            "2",
+            "--current-data",
+            data.to_str().unwrap(),
+            "--per-task",
+            "1",
+            "--t-max",
+            "40",
+            "--loop",
+            name,
+            "--ground",
+            "--control",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(r["config"]["feedback"], name, "{r}");
+        let (g, c) = (&r["grounded"], &r["control"]);
+        assert_eq!((g["count"].as_u64(), c["count"].as_u64()), (Some(1), Some(1)), "{r}");
+        // The control's frames are the renders of its own actions: no drift, PSNR capped at 100.
+        assert_eq!(c["diverged_rate"], 0.0, "{c}");
+        assert_eq!(c["psnr"], 100.0, "{c}");
+        let per_step = g["trajectories"][0]["per_step"].as_array().unwrap();
+        assert!(per_step.iter().all(|p| p["t"].as_u64().unwrap() % stride == 0), "{name}: frame steps only");
+        assert!(g["curve"].as_array().is_some_and(|v| !v.is_empty()));
+        let file: serde_json::Value =
+            serde_json::from_slice(&fs::read(out.join("goal/grounded.json")).unwrap()).unwrap();
+        assert_eq!(file["imagined"], *g);
+        assert_eq!(file["control"], *c);
+        let ep = read_episode(&fs::read(out.join("goal/task2/pseudo000.mcap")).unwrap()).unwrap();
+        assert_eq!(ep.meta.frame_stride, stride as u32, "{name}");
+    }
+    // The control needs the grounded check.
+    let o = dir.path().join("x");
+    let line = assert_fails(
+        &[
+            "generate",
+            "--model",
+            model.to_str().unwrap(),
+            "--suite",
+            "goal",
+            "--prev-tasks",
+            "2",
+            "--current-data",
+            data.to_str().unwrap(),
+            "--control",
+            "--out",
+            o.to_str().unwrap(),
+        ],
+        2,
+    );
+    assert!(line.contains("--ground"), "{line}");
+    let line = assert_fails(
+        &[
+            "generate",
+            "--model",
+            model.to_str().unwrap(),
+            "--suite",
+            "goal",
+            "--prev-tasks",
+            "2",
+            "--current-data",
+            data.to_str().unwrap(),
+            "--t-max",
+            "16",
+            "--out",
+            o.to_str().unwrap(),
+        ],
+        2,
+    );
+    assert!(line.contains("t_max > 16"), "{line}");
 }
 
 #[test]

@@ -38,7 +38,7 @@ pub use lora::LoraConfig;
 pub use model::{CandleWam, FlowBatch, LossParts, TrainHook, Trainer};
 pub use ops::seeded_var_builder;
 pub use policy::{ActionChunk, Policy, act_by_predicting};
-pub use samples::{Batch, BatchSampler, SampleSet};
+pub use samples::{Batch, BatchSampler, FailureTargets, SampleSet};
 pub use scenes::render_random_scenes;
 
 use serde::{Deserialize, Serialize};

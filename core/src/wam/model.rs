@@ -317,7 +317,14 @@ impl CandleWam {
             proprio: batch.proprio.clone(),
             text: batch.text.clone(),
         };
-        Ok(FlowBatch { cond, x1, x0, t, action_weight: batch.action_weight.clone() })
+        Ok(FlowBatch {
+            cond,
+            x1,
+            x0,
+            t,
+            action_weight: batch.action_weight.clone(),
+            dynamics_weight: batch.dynamics_weight.clone(),
+        })
     }
 
     /// The weighted rectified-flow loss (a scalar) of explicit inputs.
@@ -335,13 +342,20 @@ impl CandleWam {
         let w = Tensor::from_vec(self.config.loss_entry_weights(b), (1, f), &self.device)?;
         let err = (v - (&fb.x1 - &fb.x0)?)?.sqr()?;
         let weighted = err.broadcast_mul(&w)?;
-        let loss = match &fb.action_weight {
-            None => weighted.sum_all()?,
-            Some(aw) => {
-                // The action entries scaled per row, the rest as they are.
-                let a = self.dit.layout().action_len();
-                let actions = weighted.narrow(1, 0, a)?.broadcast_mul(aw)?.sum_all()?;
-                (actions + weighted.narrow(1, a, f - a)?.sum_all()?)?
+        let loss = match (&fb.action_weight, &fb.dynamics_weight) {
+            (None, None) => weighted.sum_all()?,
+            (aw, dw) => {
+                // Actions | future latents and proprio | value, the first two scaled per row.
+                let l = self.dit.layout();
+                let (a, d) = (l.action_len(), l.value_offset() - l.action_len());
+                let part = |from: usize, len: usize, w: &Option<Tensor>| -> Result<Tensor> {
+                    let x = weighted.narrow(1, from, len)?;
+                    Ok(match w {
+                        Some(w) => x.broadcast_mul(w)?.sum_all()?,
+                        None => x.sum_all()?,
+                    })
+                };
+                ((part(0, a, aw)? + part(a, d, dw)?)? + part(a + d, f - a - d, &None)?)?
             }
         };
         let sums = err.detach().sum(0)?.to_vec1::<f32>()?;
@@ -488,6 +502,8 @@ pub struct FlowBatch {
     pub t: Tensor,
     /// Per-row weight of the action entries' loss `[B, 1]` (`None`: 1).
     pub action_weight: Option<Tensor>,
+    /// Per-row weight of the future latents' and proprio's loss `[B, 1]` (`None`: 1).
+    pub dynamics_weight: Option<Tensor>,
 }
 
 impl Policy for CandleWam {

@@ -44,9 +44,11 @@ pub struct Batch {
     pub future_proprio: Tensor,
     /// Value targets in [0, 1], `[B, 1]`.
     pub value: Tensor,
-    /// Weight of each sample's action loss `[B, 1]` (0: a failure that teaches the value and the
-    /// world model, not its actions; `None`: 1 for every sample).
+    /// Weight of each sample's action loss `[B, 1]` (0: a failure whose actions are not imitated,
+    /// see [`FailureTargets`]; `None`: 1 for every sample).
     pub action_weight: Option<Tensor>,
+    /// Weight of each sample's world-model loss (future latents and proprio) `[B, 1]` (`None`: 1).
+    pub dynamics_weight: Option<Tensor>,
     /// Seed of the flow-matching noise and times drawn for this batch.
     pub seed: u64,
 }
@@ -70,7 +72,7 @@ struct Sample {
     instruction: u32,
     actions: [[f32; ACTION_DIM]; CHUNK],
     value: f32,
-    /// Whether the episode failed (its actions are imitated only with `imitate_failures`).
+    /// Whether the episode failed (what it teaches: [`FailureTargets`]).
     failed: bool,
 }
 
@@ -85,7 +87,35 @@ pub struct SampleSet {
     proprio: Vec<[f32; PROPRIO_DIM]>,
     samples: Vec<Sample>,
     instructions: Vec<String>,
-    imitate_failures: bool,
+    failures: FailureTargets,
+}
+
+/// What the samples of failed episodes teach (their value target is 0 in every case).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureTargets {
+    /// Everything, as any episode: actions, world model, value.
+    #[default]
+    All,
+    /// The value and the world model (their dynamics are real), not their actions.
+    ValueAndDynamics,
+    /// The value alone.
+    Value,
+}
+
+impl std::str::FromStr for FailureTargets {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<FailureTargets> {
+        match s {
+            "all" => Ok(FailureTargets::All),
+            "value+dynamics" => Ok(FailureTargets::ValueAndDynamics),
+            "value" => Ok(FailureTargets::Value),
+            _ => Err(Error::InvalidArgument(format!(
+                "unknown failure targets `{s}` (expected all, value+dynamics or value)"
+            ))),
+        }
+    }
 }
 
 fn check_finite(values: &[f32], what: &str) -> Result<()> {
@@ -203,15 +233,14 @@ impl SampleSet {
             proprio,
             samples,
             instructions,
-            imitate_failures: true,
+            failures: FailureTargets::All,
         })
     }
 
-    /// Whether the action chunks of failed episodes are imitated (`true`, the default) or only
-    /// their value target (0) and the world model's targets are learnt (`false`): a value head that
-    /// knows failure, from failed rollouts, without learning their actions.
-    pub fn set_imitate_failures(&mut self, imitate: bool) {
-        self.imitate_failures = imitate;
+    /// What the samples of failed episodes teach ([`FailureTargets::All`] by default): a value head
+    /// that knows failure learns from failed rollouts without imitating their actions.
+    pub fn set_failure_targets(&mut self, targets: FailureTargets) {
+        self.failures = targets;
     }
 
     /// Samples of failed episodes.
@@ -280,6 +309,10 @@ impl SampleSet {
         let proprio_of = |frame: u32| self.proprio[frame as usize];
         let host = |v: Vec<f32>, shape: &[usize]| Tensor::from_vec(v, shape, device);
         let actions: Vec<f32> = picked.iter().flat_map(|s| s.actions.iter().flatten().copied()).collect();
+        // 0 for the samples of failed episodes, 1 for the others.
+        let mask = |host: &dyn Fn(Vec<f32>, &[usize]) -> candle_core::Result<Tensor>| {
+            host(picked.iter().map(|s| if s.failed { 0.0 } else { 1.0 }).collect(), &[b, 1])
+        };
         Ok(Batch {
             latents: self.frames.index_select(&Tensor::from_vec(inputs, b, device)?, 0)?,
             proprio: host(picked.iter().flat_map(|s| proprio_of(s.frame)).collect(), &[b, PROPRIO_DIM])?,
@@ -291,11 +324,13 @@ impl SampleSet {
                 &[b, PROPRIO_DIM],
             )?,
             value: host(picked.iter().map(|s| s.value).collect(), &[b, 1])?,
-            action_weight: match self.imitate_failures {
-                true => None,
-                false => {
-                    Some(host(picked.iter().map(|s| if s.failed { 0.0 } else { 1.0 }).collect(), &[b, 1])?)
-                }
+            action_weight: match self.failures {
+                FailureTargets::All => None,
+                _ => Some(mask(&host)?),
+            },
+            dynamics_weight: match self.failures {
+                FailureTargets::Value => Some(mask(&host)?),
+                _ => None,
             },
             seed,
         })

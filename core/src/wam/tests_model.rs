@@ -495,8 +495,9 @@ fn failures_teach_value_zero_without_their_actions() {
     assert!(b.action_weight.is_none());
     assert!(b.value.flatten_all().unwrap().to_vec1::<f32>().unwrap().iter().all(|&v| v == 0.0));
     let (full, parts) = model.loss_parts(&b).unwrap();
-    set.set_imitate_failures(false);
+    set.set_failure_targets(FailureTargets::ValueAndDynamics);
     let masked = set.batch(&rows, 5).unwrap();
+    assert!(masked.dynamics_weight.is_none());
     assert_eq!(
         masked.action_weight.as_ref().unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap(),
         [0.0; 3]
@@ -513,6 +514,14 @@ fn failures_teach_value_zero_without_their_actions() {
     // A successful sample keeps its action loss.
     let mixed = set.batch(&[0, 12], 5).unwrap();
     assert_eq!(mixed.action_weight.unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap(), [1.0, 0.0]);
+    // The value alone: the loss is its weighted part.
+    set.set_failure_targets(FailureTargets::Value);
+    let (loss, _) = model.loss_parts(&set.batch(&rows, 5).unwrap()).unwrap();
+    let expect = parts.value * w.value / (w.action + w.latent + w.proprio + w.value);
+    let loss = loss.to_scalar::<f32>().unwrap();
+    assert!((loss - expect).abs() < 1e-5 * expect.max(1.0), "{loss} vs {expect}");
+    assert_eq!("value+dynamics".parse::<FailureTargets>().unwrap(), FailureTargets::ValueAndDynamics);
+    assert!("actions".parse::<FailureTargets>().is_err());
 }
 
 #[test]

@@ -93,7 +93,7 @@ pub struct GenerateArgs {
     /// seed and task are identical, so they differ by their seeds alone).
     #[arg(long, default_value_t = RECOMMENDED_TEMPERATURE, value_parser = parse_noise)]
     temperature: f32,
-    /// Filmstrip stride: one frame every this many steps.
+    /// Filmstrip stride: one frame every this many steps (a multiple of 16 with the chunk loop).
     #[arg(long, default_value_t = 8, value_parser = parse_positive)]
     every: usize,
     /// Which loop generates: `chunk` (one query per 16-step chunk, all 16 actions recorded, the
@@ -165,9 +165,11 @@ fn vconcat(top: &Image, bottom: &Image) -> Image {
     out
 }
 
-/// Agentview frames every `every` steps side by side, the wrist frames under them.
+/// Agentview frames every `every` steps (rounded up to a multiple of the trajectory's frame stride,
+/// so each picked step holds a frame of its own) side by side, the wrist frames under them.
 fn filmstrip(tr: &PseudoTrajectory, every: usize) -> Option<Image> {
-    let picks: Vec<_> = tr.steps.iter().step_by(every).collect();
+    let stride = tr.frame_stride.max(1);
+    let picks: Vec<_> = tr.steps.iter().step_by(every.div_ceil(stride) * stride).collect();
     let (first, rest) = picks.split_first()?;
     let top = rest.iter().fold(first.obs.agentview.clone(), |acc, s| acc.hconcat(&s.obs.agentview));
     let bottom = rest.iter().fold(first.obs.wrist.clone(), |acc, s| acc.hconcat(&s.obs.wrist));

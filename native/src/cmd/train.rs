@@ -29,7 +29,8 @@ use regen_core::suites::Suite;
 use regen_core::wam::AugmentConfig;
 use regen_core::wam::checkpoint::tokenizer_from_bytes;
 use regen_core::wam::{
-    CandleWam, FutureTarget, LossParts, LossWeights, SampleSet, TimeSampling, TrainConfig, Trainer, WamConfig,
+    CandleWam, FailureTargets, FutureTarget, LossParts, LossWeights, SampleSet, TimeSampling, TrainConfig,
+    Trainer, WamConfig,
 };
 use serde::{Deserialize, Serialize};
 
@@ -58,6 +59,10 @@ pub struct TrainArgs {
     /// 0) and the world model their dynamics, not their actions (their action loss is masked).
     #[arg(long, value_name = "DIR")]
     failures: Option<PathBuf>,
+    /// What the --failures episodes teach: `value+dynamics` (value target 0 and the world model,
+    /// not their actions) or `value` (the value alone).
+    #[arg(long, value_name = "TARGETS", default_value = "value+dynamics", requires = "failures")]
+    failures_teach: FailureTargets,
     /// Run folder (created; holds the checkpoints).
     #[arg(long)]
     out: PathBuf,
@@ -250,6 +255,9 @@ pub struct RunConfig {
     /// Folder of failed episodes that teach value and dynamics only (`--failures`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub failures: Option<PathBuf>,
+    /// What they teach (`--failures-teach`).
+    #[serde(default)]
+    pub failures_teach: FailureTargets,
 }
 
 /// `progress.json` and the `--json` summary.
@@ -377,12 +385,16 @@ pub fn run(a: TrainArgs, ui: &Ui) -> anyhow::Result<()> {
         &cfg.augment,
         cfg.seed,
     )?;
-    set.set_imitate_failures(cfg.failures.is_none());
+    set.set_failure_targets(cfg.failures_teach);
     if cfg.failures.is_some() {
+        let teach = match cfg.failures_teach {
+            FailureTargets::Value => "the value",
+            _ => "the value and the world model",
+        };
         ui.notice(
             None,
             &format!(
-                "{} failed episodes: {} samples teach value and dynamics only",
+                "{} failed episodes: {} samples teach {teach} only",
                 failures.len(),
                 set.failed_samples()
             ),
@@ -523,6 +535,7 @@ fn requested_config(a: &TrainArgs, tasks: &[usize]) -> anyhow::Result<RunConfig>
         norm: a.norm,
         snapshot_every: a.snapshot_every,
         failures: a.failures.clone(),
+        failures_teach: if a.failures.is_some() { a.failures_teach } else { FailureTargets::All },
     })
 }
 
