@@ -51,7 +51,7 @@ fn train(trainer: &mut Trainer, episodes: &[Episode], steps: usize) {
 
 #[test]
 fn strategy_names_and_lists() {
-    assert_eq!(Strategy::parse_list("all").unwrap().len(), 8);
+    assert_eq!(Strategy::parse_list("all").unwrap().len(), 9);
     assert_eq!(Strategy::parse_list("seq-ft, regen").unwrap(), vec![Strategy::SeqFt, Strategy::Regen]);
     assert!(Strategy::parse_list("regen,regen").is_err());
     assert!(Strategy::parse_list("").is_err());
@@ -62,6 +62,8 @@ fn strategy_names_and_lists() {
         assert_eq!(serde_json::to_string(&s).unwrap(), format!("\"{}\"", s.name()));
     }
     assert!(Strategy::Er.replays() && !Strategy::Er.generates() && Strategy::RegenDagger.generates());
+    assert!(Strategy::RegenChunk.replays() && Strategy::RegenChunk.generates());
+    assert_eq!((Strategy::RegenChunk.name(), Strategy::RegenChunk.label()), ("regen-chunk", "ReGen-chunk"));
 }
 
 #[test]

@@ -310,9 +310,7 @@ impl SampleSet {
         let host = |v: Vec<f32>, shape: &[usize]| Tensor::from_vec(v, shape, device);
         let actions: Vec<f32> = picked.iter().flat_map(|s| s.actions.iter().flatten().copied()).collect();
         // 0 for the samples of failed episodes, 1 for the others.
-        let mask = |host: &dyn Fn(Vec<f32>, &[usize]) -> candle_core::Result<Tensor>| {
-            host(picked.iter().map(|s| if s.failed { 0.0 } else { 1.0 }).collect(), &[b, 1])
-        };
+        let mask = || host(picked.iter().map(|s| if s.failed { 0.0 } else { 1.0 }).collect(), &[b, 1]);
         Ok(Batch {
             latents: self.frames.index_select(&Tensor::from_vec(inputs, b, device)?, 0)?,
             proprio: host(picked.iter().flat_map(|s| proprio_of(s.frame)).collect(), &[b, PROPRIO_DIM])?,
@@ -326,10 +324,10 @@ impl SampleSet {
             value: host(picked.iter().map(|s| s.value).collect(), &[b, 1])?,
             action_weight: match self.failures {
                 FailureTargets::All => None,
-                _ => Some(mask(&host)?),
+                _ => Some(mask()?),
             },
             dynamics_weight: match self.failures {
-                FailureTargets::Value => Some(mask(&host)?),
+                FailureTargets::Value => Some(mask()?),
                 _ => None,
             },
             seed,
