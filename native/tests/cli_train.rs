@@ -241,6 +241,42 @@ fn train_snapshots_and_recipe_flags() {
 }
 
 #[test]
+fn failed_episodes_teach_the_value_and_are_recorded_in_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let (tok, data) = fixtures(dir.path());
+    // A failed copy of each demonstration (as `regen eval --save-rollouts` writes failures).
+    let failures = dir.path().join("failures");
+    fs::create_dir_all(&failures).unwrap();
+    for (i, entry) in fs::read_dir(Path::new(&data).join("goal/task0")).unwrap().enumerate() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "mcap") {
+            let mut ep = regen_core::data::read_episode(&fs::read(&path).unwrap()).unwrap();
+            ep.meta.success = false;
+            ep.meta.source = regen_core::data::Source::Rollout;
+            let bytes = regen_core::data::episode_to_bytes(&ep).unwrap();
+            fs::write(failures.join(format!("fail{i}.mcap")), bytes).unwrap();
+        }
+    }
+    let out = dir.path().join("v");
+    let mut args = train_args(&tok, &data, out.to_str().unwrap(), "3");
+    args.extend(["--failures", failures.to_str().unwrap(), "--failures-teach", "value"]);
+    let r = json_ok(&args);
+    assert_eq!(r["episodes"], 4, "2 demos and 2 failures: {r}");
+    let run: serde_json::Value =
+        serde_json::from_str(&fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(run["failures_teach"], "value");
+    assert!(run["failures"].as_str().unwrap().ends_with("failures"));
+    // The demonstrations folder holds no failure; the teaching mode needs failures.
+    let none = dir.path().join("none");
+    let mut a = train_args(&tok, &data, none.to_str().unwrap(), "2");
+    a.extend(["--failures", &data]);
+    assert!(assert_fails(&a, 2).contains("no failed goal episode"));
+    let mut a = train_args(&tok, &data, none.to_str().unwrap(), "2");
+    a.extend(["--failures-teach", "value"]);
+    assert_fails(&a, 2);
+}
+
+#[test]
 fn train_bad_input_is_one_line() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
