@@ -199,44 +199,24 @@ fn both_loops_report_beside_their_rendered_feedback_control() {
         let ep = read_episode(&fs::read(out.join("goal/task2/pseudo000.mcap")).unwrap()).unwrap();
         assert_eq!(ep.meta.frame_stride, stride as u32, "{name}");
     }
-    // The control needs the grounded check.
+    // The control needs the grounded check; the chunk loop needs room for a block and its end.
     let o = dir.path().join("x");
-    let line = assert_fails(
-        &[
-            "generate",
-            "--model",
-            model.to_str().unwrap(),
-            "--suite",
-            "goal",
-            "--prev-tasks",
-            "2",
-            "--current-data",
-            data.to_str().unwrap(),
-            "--control",
-            "--out",
-            o.to_str().unwrap(),
-        ],
-        2,
-    );
+    let base = [
+        "generate",
+        "--model",
+        model.to_str().unwrap(),
+        "--suite",
+        "goal",
+        "--prev-tasks",
+        "2",
+        "--current-data",
+        data.to_str().unwrap(),
+        "--out",
+        o.to_str().unwrap(),
+    ];
+    let line = assert_fails(&[&base[..], &["--control"]].concat(), 2);
     assert!(line.contains("--ground"), "{line}");
-    let line = assert_fails(
-        &[
-            "generate",
-            "--model",
-            model.to_str().unwrap(),
-            "--suite",
-            "goal",
-            "--prev-tasks",
-            "2",
-            "--current-data",
-            data.to_str().unwrap(),
-            "--t-max",
-            "16",
-            "--out",
-            o.to_str().unwrap(),
-        ],
-        2,
-    );
+    let line = assert_fails(&[&base[..], &["--t-max", "16"]].concat(), 2);
     assert!(line.contains("t_max > 16"), "{line}");
 }
 
