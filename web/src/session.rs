@@ -39,8 +39,8 @@ pub struct RunSettings {
     pub seed: SeedKind,
     /// Train init-state index of the seed's scene.
     pub init: usize,
-    /// Which loop imagines (as `regen generate --loop`; chunk-consistent when absent).
-    #[serde(default = "chunk_loop")]
+    /// Which loop imagines (as `regen generate --loop`; its default when absent).
+    #[serde(default = "recommended_loop")]
     pub feedback: FeedbackLoop,
     /// Maximum horizon T_max.
     pub t_max: usize,
@@ -52,8 +52,8 @@ pub struct RunSettings {
     pub noise_seed: u64,
 }
 
-fn chunk_loop() -> FeedbackLoop {
-    FeedbackLoop::Chunk
+fn recommended_loop() -> FeedbackLoop {
+    GenerateConfig::recommended().feedback
 }
 
 impl RunSettings {
@@ -67,7 +67,7 @@ impl RunSettings {
             current: suite.num_base_tasks().min(suite.num_tasks() - 1),
             seed: SeedKind::Regen,
             init: 0,
-            feedback: GenerateConfig::recommended().feedback,
+            feedback: recommended_loop(),
             t_max: 48,
             temperature: GenerateConfig::recommended().predict.temperature,
             flow_steps: GenerateConfig::recommended().predict.steps,
@@ -271,15 +271,8 @@ impl Grounded {
     /// Mean PSNR of the imagined frames (steps `t >= H` that hold a frame of their own, as
     /// `regen generate --ground` counts them), when there are any.
     pub fn imagined_psnr(&self) -> Option<f32> {
-        let late: Vec<f32> = self
-            .psnr_per_step
-            .iter()
-            .copied()
-            .enumerate()
-            .skip(CHUNK)
-            .step_by(self.frame_stride)
-            .map(|(_, p)| p)
-            .collect();
+        let late: Vec<f32> =
+            self.psnr_per_step.iter().copied().skip(CHUNK).step_by(self.frame_stride).collect();
         (!late.is_empty()).then(|| late.iter().sum::<f32>() / late.len() as f32)
     }
 }

@@ -31,19 +31,15 @@ struct Live {
     finished: bool,
 }
 
-/// The observation of each world (both cameras rendered, proprio), in order.
+/// The observation of each world (both cameras rendered, proprio), in order (the renderer splits
+/// its batches itself).
 async fn render_all(worlds: &[&World], renderer: &mut Renderer) -> Result<Vec<Observation>> {
-    let per_call = renderer.max_batch().max(1);
-    let mut out = Vec::with_capacity(worlds.len());
-    for batch in worlds.chunks(per_call) {
-        let pairs = observe(batch, renderer).await?;
-        out.extend(pairs.into_iter().zip(batch).map(|((agentview, wrist), w)| Observation {
-            agentview,
-            wrist,
-            proprio: w.proprio(),
-        }));
-    }
-    Ok(out)
+    let pairs = observe(worlds, renderer).await?;
+    Ok(pairs
+        .into_iter()
+        .zip(worlds)
+        .map(|((agentview, wrist), w)| Observation { agentview, wrist, proprio: w.proprio() })
+        .collect())
 }
 
 /// Generates one trajectory per chain with rendered feedback (see the [module docs](self)), in
