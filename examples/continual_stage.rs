@@ -5,18 +5,18 @@
 //! ```sh
 //! cargo run --release --example continual_stage -- regen object 20
 //! ```
-//! (arguments: method `seq-ft|seq-lora|ewc|packnet|er|rar|regen|regen-dagger`, suite, fine-tuning
-//! steps; defaults `regen object 20`). A tiny protocol: 2 demonstrations per task, 1 replay per
-//! previous task, 2 test trials per task, so it takes a few minutes on 2 CPU cores.
+//! (arguments: method `seq-ft|seq-lora|ewc|packnet|er|rar|regen|regen-dagger|regen-chunk`, suite,
+//! fine-tuning steps; defaults `regen object 20`). The library's quick preset cut down: 2
+//! demonstrations per task, 1 replay per previous task, 2 test trials per task, so it takes a few
+//! minutes on 2 CPU cores.
 
 use regen::continual::{
-    ContinualConfig, EwcConfig, StageContext, StagePlan, Strategy, evaluate_stage, run_stage,
+    ContinualConfig, Preset, StageContext, StagePlan, Strategy, evaluate_stage, run_stage,
 };
 use regen::data::Episode;
-use regen::regen::GenerateConfig;
 use regen::render::Renderer;
 use regen::suites::{Split, Suite, TaskId, run_expert};
-use regen::wam::{CandleWam, LoraConfig};
+use regen::wam::CandleWam;
 
 fn main() -> anyhow::Result<()> {
     let mut args = std::env::args().skip(1);
@@ -30,34 +30,23 @@ fn main() -> anyhow::Result<()> {
     let model = CandleWam::load(base_path.as_ref())?;
     let mut renderer = pollster::block_on(Renderer::new(model.resolution()))?;
 
-    // Two stages of the paper's plan: the base tasks, then the first new task.
-    let plan = StagePlan::first_stages(suite, 2)?;
-    let config = ContinualConfig {
-        suite,
-        plan: plan.clone(),
-        trials: 2,
-        eval_batch: 16,
-        step_budget: None,
-        exec_horizon: regen::eval::DEFAULT_EXEC_HORIZON,
-        iters,
-        batch: 8,
-        lr: 1e-4,
-        lora_lr: 5e-4,
-        aug_copies: 0,
-        replays: 1,
-        generate: GenerateConfig { t_max: 48, replays: 1, ..GenerateConfig::default() },
-        ewc: EwcConfig { fisher_samples: 8, ..EwcConfig::default() },
-        lora: LoraConfig::default(),
-        packnet_prune: 0.75,
-        packnet_retrain: 4,
-        seed: 0,
-    };
+    // The quick preset (evaluated at the base model's own inference settings), cut to two stages
+    // of the paper's plan and to a few minutes: 2 demonstrations per task, 1 replay per previous
+    // task, 2 test trials per task.
+    let mut config = ContinualConfig::preset(Preset::Quick, suite, model.config());
+    config.plan = StagePlan::first_stages(suite, 2)?;
+    config.demos_per_task = 2;
+    config.eval.trials = 2;
+    config.finetune.iters = iters;
+    config.replay.per_task = 1;
+    config.validate()?;
+    let plan = config.plan.clone();
 
     // Train-split demonstrations of every task of the plan, from the scripted experts.
     let mut demos: Vec<Episode> = Vec::new();
     for &t in plan.stages.iter().flatten() {
         let task = suite.task(TaskId(t))?;
-        for i in 0..2 {
+        for i in 0..config.demos_per_task {
             let run = run_expert(
                 &task,
                 suite.init_state(TaskId(t), Split::Train, i)?,
@@ -87,6 +76,9 @@ fn main() -> anyhow::Result<()> {
         }
         if let Some(r) = &out.replay {
             println!("stage {stage}: replayed {} episodes ({} successes)", r.episodes, r.successes);
+        }
+        for name in out.analyses.names() {
+            println!("stage {stage}: analysis `{name}` filed by {method}");
         }
         model = out.model;
         if stage == plan.len() {

@@ -112,6 +112,11 @@ impl FromStr for TaskList {
 }
 
 impl TaskList {
+    /// `trained` (a model's `trained_tasks`), or every task when the model does not say.
+    pub fn trained_or_all(trained: &[usize]) -> TaskList {
+        if trained.is_empty() { TaskList::All } else { TaskList::Ids(trained.to_vec()) }
+    }
+
     /// The tasks of `suite`, or a [`BadInput`] naming the first id out of range.
     pub fn resolve(&self, suite: Suite) -> Result<Vec<Task>, BadInput> {
         let ids: Vec<usize> = match self {

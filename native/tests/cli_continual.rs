@@ -101,8 +101,14 @@ fn quick_run_writes_the_table_and_resumes_to_the_same_numbers() {
     let regen_stage: Value =
         serde_json::from_str(&fs::read_to_string(out.join("regen/stage-2/done.json")).unwrap()).unwrap();
     assert_eq!(regen_stage["replay"]["episodes"], 6, "one replay per previous task");
-    assert!(regen_stage["grounded"]["count"] == 6, "{regen_stage}");
-    assert!(regen_stage["drift"].as_f64().unwrap() > 0.0);
+    assert!(regen_stage["analyses"]["grounded"]["count"] == 6, "{regen_stage}");
+    assert!(regen_stage["analyses"]["xy"]["imagined"].as_array().is_some_and(|p| !p.is_empty()));
+    assert!(regen_stage["analyses"]["drift"].as_f64().unwrap() > 0.0);
+    let packnet_stage: Value =
+        serde_json::from_str(&fs::read_to_string(out.join("packnet/stage-2/done.json")).unwrap()).unwrap();
+    let check = &packnet_stage["analyses"]["prune"];
+    assert_eq!(check["report"]["stage"], 1, "{packnet_stage}");
+    assert!(check["loss"].as_array().is_some_and(|l| l.len() == 3), "{check}");
     let replays = fs::read_dir(out.join("regen/stage-2/replay")).unwrap().count();
     assert_eq!(replays, 6);
     let er_stage: Value =
@@ -145,6 +151,42 @@ fn bad_input_is_one_line_and_exit_code_2() {
     let i = a.iter().position(|x| *x == "--stages").unwrap();
     a[i + 1] = "9";
     fails(&a, "stages");
+    for (flag, value, needle) in [
+        ("--replay-fraction", "1.5", "neither `union` nor a fraction"),
+        ("--lr", "0", "not a positive learning rate"),
+        ("--exec-horizon", "17", "horizon"),
+        ("--device", "tpu", "device"),
+    ] {
+        let mut a = args(base, out, "seq-ft", "1");
+        a.extend([flag, value]);
+        fails(&a, needle);
+    }
+}
+
+#[test]
+fn the_plan_is_the_librarys_preset_with_the_flags_on_top() {
+    // plan.json holds `ContinualConfig::preset(quick, object, <the base model's JSON>)` with the
+    // flags applied: the evaluation settings come from the model, the recipe from the preset.
+    let dir = tempfile::tempdir().unwrap();
+    let base = tiny_checkpoint(dir.path());
+    let json = dir.path().join("model.json");
+    let mut card: Value = serde_json::from_str(&fs::read_to_string(&json).unwrap()).unwrap();
+    card["wam"]["inference"] = serde_json::json!({ "exec_horizon": 5, "temperature": 0.5 });
+    fs::write(&json, serde_json::to_string(&card).unwrap()).unwrap();
+    let out = dir.path().join("run");
+    let mut a = args(base.to_str().unwrap(), out.to_str().unwrap(), "seq-ft", "1");
+    a.extend(["--replay-fraction", "union", "--lr", "0.002"]);
+    json_ok(&a);
+    let plan: Value = serde_json::from_str(&fs::read_to_string(out.join("plan.json")).unwrap()).unwrap();
+    assert_eq!(plan["eval"]["exec_horizon"], 5, "{plan}");
+    assert_eq!(plan["eval"]["temperature"], 0.5);
+    assert_eq!(plan["replay"]["mix"], "union");
+    assert_eq!(plan["finetune"]["lr"], 0.002);
+    assert_eq!(plan["finetune"]["batch"], 16, "the quick preset's batch");
+    // Stage records say how many replay samples each batch held (none for Seq-FT).
+    let rec: Value =
+        serde_json::from_str(&fs::read_to_string(out.join("seq-ft/stage-2/done.json")).unwrap()).unwrap();
+    assert_eq!(rec["train"]["replay_per_batch"], 0);
 }
 
 #[test]

@@ -80,7 +80,6 @@ impl RunSettings {
         GenerateConfig {
             feedback: self.feedback,
             t_max: self.t_max,
-            replays: 1,
             predict: PredictOptions {
                 steps: self.flow_steps,
                 seed: self.noise_seed,

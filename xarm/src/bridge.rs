@@ -131,6 +131,8 @@ pub struct BridgeConfig {
     pub steps: usize,
     /// Seed of the model's noise.
     pub seed: u64,
+    /// Scale of the model's initial noise (0 = the mean prediction).
+    pub temperature: f32,
     /// Actions of each predicted chunk executed before re-planning (at least 1).
     pub exec_horizon: usize,
     /// Task index in the noise seed (see the module docs; any number on a real robot).
@@ -159,6 +161,7 @@ impl Default for BridgeConfig {
             policy_deadline_ms: 1000,
             steps: 5,
             seed: 0,
+            temperature: regen_core::wam::InferenceDefaults::default().temperature,
             exec_horizon: regen_core::eval::DEFAULT_EXEC_HORIZON,
             task_id: 0,
             init: 0,
@@ -372,7 +375,7 @@ pub fn run(
         }
     };
     let res = model.resolution();
-    let opts = PredictOptions { steps: cfg.steps.max(1), seed: cfg.seed, ..PredictOptions::default() };
+    let opts = PredictOptions { steps: cfg.steps.max(1), seed: cfg.seed, temperature: cfg.temperature };
     let mut chunk: Vec<[f32; 7]> = Vec::new();
     let verbose = cfg.verbose;
     let log_violation = |v: &[Violation], report: &mut BridgeReport| {

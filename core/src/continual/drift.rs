@@ -65,3 +65,34 @@ pub fn action_drift(base: &BTreeMap<usize, Vec<f32>>, other: &BTreeMap<usize, Ve
     }
     Ok(sum / n as f64)
 }
+
+/// The drift analysis's fixed probes: every 10th frame of the first 2 demonstrations of each base
+/// task, owned (one set serves every stage of a run).
+#[derive(Clone, Debug, Default)]
+pub struct ProbeSet {
+    tasks: Vec<(usize, String, Vec<Observation>)>,
+}
+
+impl ProbeSet {
+    /// Probes of `tasks` from `demos`; a task without a demonstration gets none.
+    pub fn from_demos(demos: &[crate::data::Episode], tasks: &[usize]) -> ProbeSet {
+        let mut out = Vec::new();
+        for &t in tasks {
+            let eps: Vec<_> = demos.iter().filter(|e| e.meta.task == t).take(2).collect();
+            let Some(first) = eps.first() else { continue };
+            let obs = eps.iter().flat_map(|e| e.steps.iter().step_by(10).map(|s| s.obs.clone())).collect();
+            out.push((t, first.meta.instruction.clone(), obs));
+        }
+        ProbeSet { tasks: out }
+    }
+
+    /// The probes, borrowed.
+    pub fn probes(&self) -> Vec<Probe<'_>> {
+        self.tasks.iter().map(|(t, i, o)| Probe { task: *t, instruction: i, obs: o.clone() }).collect()
+    }
+
+    /// [`task_centroids`] of `model` on these probes.
+    pub fn centroids(&self, model: &CandleWam, seed: u64) -> Result<BTreeMap<usize, Vec<f32>>> {
+        task_centroids(model, &self.probes(), seed)
+    }
+}

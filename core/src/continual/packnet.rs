@@ -33,6 +33,25 @@ pub struct PruneReport {
     pub pruned: usize,
 }
 
+/// PackNet's pruning of one stage and what it cost that stage's own tasks: their mean success
+/// before pruning, right after it (the kept entries alone) and after re-training the kept entries.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PruneCheck {
+    /// The pruning.
+    pub report: PruneReport,
+    /// Test trials per task of the three evaluations (0: not measured).
+    pub trials: usize,
+    /// Mean success rate (0..1) of the stage's tasks before pruning.
+    pub before: Option<f64>,
+    /// ... after pruning, before re-training.
+    pub pruned: Option<f64>,
+    /// ... after re-training.
+    pub retrained: Option<f64>,
+    /// Training loss on a fixed batch of the stage's own samples before pruning, after it and
+    /// after re-training (available without a simulator: the recovery on any model).
+    pub loss: [f32; 3],
+}
+
 /// The per-entry owners of every prunable matrix.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PackNet {

@@ -1,7 +1,7 @@
 //! The strategy trait: what a continual-learning method adds to plain fine-tuning, as Avalanche's
 //! plugins do (`training/plugins/{ewc,replay,generative_replay}.py`), in Rust form.
 //!
-//! A method hooks into four places of a stage ([`super::runner::run_stage`]): the base stage
+//! A method hooks into four places of a stage (`super::runner::run_stage`): the base stage
 //! ([`ContinualStrategy::base_stage`]), the replay mixed into the new task's data
 //! ([`ContinualStrategy::replay`]), the trainer and its hook ([`ContinualStrategy::trainer`],
 //! [`ContinualStrategy::hook`]) and the end-of-stage step ([`ContinualStrategy::end_stage`]); at
@@ -13,12 +13,12 @@ use std::collections::HashMap;
 
 use candle_core::Tensor;
 
+use super::Strategy;
+use super::analyses::Analyses;
+use super::context::{StageContext, TrainRecord};
 use super::plan::StagePlan;
-use super::runner::{StageContext, TrainRecord};
-use super::{PruneReport, Strategy};
 use crate::data::Episode;
 use crate::error::Result;
-use crate::regen::{GroundedReport, PseudoTrajectory};
 use crate::wam::{CandleWam, TrainHook, Trainer};
 
 /// The replay a strategy mixes into a stage's data.
@@ -29,10 +29,8 @@ pub struct Replay {
     /// Successful rollouts (RAR) / trajectories the value rule stopped (ReGen) / successful demos
     /// (ER).
     pub successes: usize,
-    /// The generated pseudo-trajectories (ReGen, ReGen-dagger), before conversion to episodes.
-    pub trajectories: Vec<PseudoTrajectory>,
-    /// Their grounded re-execution in the simulator.
-    pub grounded: Option<GroundedReport>,
+    /// The strategy's own figures of its replay (the generative methods' grounding and paths).
+    pub analyses: Analyses,
 }
 
 /// What the base stage did.
@@ -43,14 +41,14 @@ pub struct BaseOutcome {
     pub changed: bool,
     /// Training figures of the step (PackNet's re-training).
     pub train: Option<TrainRecord>,
-    /// Pruning of the step (PackNet).
-    pub prune: Option<PruneReport>,
+    /// The strategy's own figures of the step (PackNet's pruning).
+    pub analyses: Analyses,
 }
 
 impl BaseOutcome {
     /// The model as it came.
     pub fn unchanged(model: CandleWam) -> BaseOutcome {
-        BaseOutcome { model, changed: false, train: None, prune: None }
+        BaseOutcome { model, changed: false, train: None, analyses: Analyses::new() }
     }
 }
 
@@ -70,10 +68,10 @@ pub trait ContinualStrategy {
         Ok(Replay::default())
     }
 
-    /// The trainer of this stage. Default: full fine-tuning at the config's `lr`.
+    /// The trainer of this stage. Default: full fine-tuning at the recipe's `lr`.
     fn trainer(&mut self, model: CandleWam, ctx: &mut StageContext<'_>) -> Result<Trainer> {
-        let c = ctx.config;
-        Trainer::new(model, c.train_config(c.iters, c.lr))
+        let f = ctx.config.finetune;
+        Trainer::new(model, ctx.config.train_config(f.iters, f.lr))
     }
 
     /// A hook on every training step (a penalty, gradient masks). Default: none.
@@ -81,13 +79,10 @@ pub trait ContinualStrategy {
         Ok(None)
     }
 
-    /// After fine-tuning: merge, consolidate or prune. Default: nothing.
-    fn end_stage(
-        &mut self,
-        model: CandleWam,
-        _ctx: &mut StageContext<'_>,
-    ) -> Result<(CandleWam, Option<PruneReport>)> {
-        Ok((model, None))
+    /// After fine-tuning: merge, consolidate or prune, with the strategy's own figures of the step.
+    /// Default: nothing.
+    fn end_stage(&mut self, model: CandleWam, _ctx: &mut StageContext<'_>) -> Result<(CandleWam, Analyses)> {
+        Ok((model, Analyses::new()))
     }
 
     /// The model that answers for the tasks stage `stage` introduced; `None` = `model` itself.

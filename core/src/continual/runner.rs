@@ -11,190 +11,16 @@
 //! The runner blocks on rendering (RAR's rollouts, ReGen's grounding, evaluations), so it exists on
 //! hosts, not on wasm32.
 
-use serde::{Deserialize, Serialize};
-
-use super::plan::StagePlan;
+use super::analyses::Analyses;
+use super::context::{Clock, StageContext, TrainRecord};
 use super::plugin::{ContinualStrategy, Replay};
-use super::{EwcConfig, PruneReport};
 use crate::data::Episode;
 use crate::error::{Error, Result};
-use crate::eval::{EvalConfig, EvalReport, evaluate_blocking};
-use crate::regen::{GenerateConfig, GroundedReport, PseudoTrajectory};
-use crate::render::Renderer;
-use crate::suites::Suite;
-use crate::wam::augment::AugmentConfig;
-use crate::wam::{CandleWam, LoraConfig, PredictOptions, SampleSet, TrainConfig, Trainer};
-
-/// Every setting a stage depends on.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ContinualConfig {
-    /// The suite.
-    pub suite: Suite,
-    /// Tasks per stage.
-    pub plan: StagePlan,
-    /// Test-split trials per task after every stage.
-    pub trials: usize,
-    /// Environments per evaluation model call.
-    pub eval_batch: usize,
-    /// Step budget per evaluation trial (`None` = the suite's).
-    pub step_budget: Option<u32>,
-    /// Actions of each predicted chunk executed before re-planning in the evaluations (a config
-    /// written before this setting existed ran whole chunks, and reads back so).
-    #[serde(default = "whole_chunk")]
-    pub exec_horizon: usize,
-    /// Fine-tuning steps per stage.
-    pub iters: usize,
-    /// Mini-batch size.
-    pub batch: usize,
-    /// Peak learning rate of full fine-tuning.
-    pub lr: f64,
-    /// Peak learning rate of the LoRA adapters.
-    pub lora_lr: f64,
-    /// Augmented copies per frame.
-    pub aug_copies: usize,
-    /// Replays per previous task (ReGen's N; ER and RAR use the same count).
-    pub replays: usize,
-    /// Generation settings of ReGen and ReGen-dagger.
-    pub generate: GenerateConfig,
-    /// Online EWC.
-    pub ewc: EwcConfig,
-    /// LoRA adapters.
-    pub lora: LoraConfig,
-    /// PackNet prune fraction after every stage.
-    pub packnet_prune: f64,
-    /// PackNet re-training steps after each pruning.
-    pub packnet_retrain: usize,
-    /// Base seed (data order, flow noise, evaluation, generation).
-    pub seed: u64,
-}
-
-fn whole_chunk() -> usize {
-    crate::wam::CHUNK
-}
-
-impl ContinualConfig {
-    /// The evaluation protocol: test split, `trials` per task, the suite's budget, one seed for all
-    /// methods and stages.
-    pub fn eval_config(&self, tasks: Vec<usize>, stage: usize) -> EvalConfig {
-        let mut cfg = EvalConfig::new(self.suite, tasks);
-        cfg.trials = self.trials;
-        cfg.max_batch = self.eval_batch;
-        cfg.step_budget = self.step_budget;
-        cfg.exec_horizon = self.exec_horizon;
-        cfg.predict = PredictOptions { seed: self.seed, ..PredictOptions::default() };
-        cfg.stage = stage as u32;
-        cfg
-    }
-
-    /// Optimiser settings of a stage's fine-tuning: `steps` steps at peak `lr`, 10% warm-up, and
-    /// the last weights evaluated (stages train a few hundred steps: no EMA).
-    pub fn train_config(&self, steps: usize, lr: f64) -> TrainConfig {
-        TrainConfig {
-            lr,
-            warmup_steps: (steps / 10).max(1),
-            total_steps: steps,
-            ema: None,
-            ..TrainConfig::default()
-        }
-    }
-
-    /// Training samples of `episodes` for stage `stage`, encoded by `model`, augmented with the
-    /// stage's seed.
-    pub fn sample_set(&self, model: &CandleWam, episodes: &[&Episode], stage: usize) -> Result<SampleSet> {
-        let aug = AugmentConfig { copies: self.aug_copies, ..AugmentConfig::default() };
-        let seed = self.seed ^ (stage as u64).wrapping_mul(0x9E37_79B9);
-        SampleSet::build_augmented(
-            episodes,
-            model.stats(),
-            model.tokenizer(),
-            model.text_encoder(),
-            model.device(),
-            &aug,
-            seed,
-        )
-    }
-}
-
-/// What a stage hands its strategy: the settings, the stage, the demonstrations, a renderer, a log.
-pub struct StageContext<'a> {
-    /// The run's settings.
-    pub config: &'a ContinualConfig,
-    /// 1-based stage number (1 = the base tasks).
-    pub stage: usize,
-    /// Every train-split demonstration available (the new task's data, ER's pool, EWC's data).
-    pub demos: &'a [Episode],
-    /// The renderer (rollouts, grounding, evaluation).
-    pub renderer: &'a mut Renderer,
-    /// One line per step of the work.
-    pub log: &'a mut dyn FnMut(&str),
-}
-
-impl StageContext<'_> {
-    /// Tasks this stage introduces.
-    pub fn introduced(&self) -> &[usize] {
-        &self.config.plan.stages[self.stage - 1]
-    }
-
-    /// Tasks of the earlier stages (what a replay covers).
-    pub fn previous(&self) -> Vec<usize> {
-        self.config.plan.previous(self.stage - 1)
-    }
-
-    /// The demonstrations of `tasks`.
-    pub fn demos_of(&self, tasks: &[usize]) -> Vec<&Episode> {
-        self.demos.iter().filter(|e| tasks.contains(&e.meta.task)).collect()
-    }
-
-    /// Trains `trainer` for `steps` steps on `set` with the stage's data order.
-    pub fn train(&mut self, trainer: &mut Trainer, set: &SampleSet, steps: usize) -> Result<TrainRecord> {
-        let clock = Clock::start();
-        let c = self.config;
-        let mut sampler = set.sampler(c.batch, c.seed.wrapping_add(self.stage as u64))?;
-        let mut rec = TrainRecord { samples: set.len(), ..TrainRecord::default() };
-        for i in 0..steps {
-            let loss = trainer.step(&sampler.next_batch(set)?)?;
-            if i == 0 {
-                rec.first_loss = loss;
-            }
-            rec.last_loss = loss;
-            if (i + 1) % 25 == 0 {
-                (self.log)(&format!(
-                    "  step {}/{steps} loss {loss:.4} penalty {:.4}",
-                    i + 1,
-                    trainer.last_penalty()
-                ));
-            }
-        }
-        rec.steps = steps;
-        rec.last_penalty = trainer.last_penalty();
-        rec.seconds = clock.seconds();
-        Ok(rec)
-    }
-}
-
-/// Fine-tuning figures of a stage.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct TrainRecord {
-    /// Optimiser steps.
-    pub steps: usize,
-    /// Training samples.
-    pub samples: usize,
-    /// Demonstrations of the new task(s).
-    pub new_task_episodes: usize,
-    /// Replay episodes mixed in.
-    pub replay_episodes: usize,
-    /// Loss of the first step.
-    pub first_loss: f32,
-    /// Loss of the last step.
-    pub last_loss: f32,
-    /// The strategy's penalty at the last step (EWC), 0 otherwise.
-    pub last_penalty: f32,
-    /// Wall time, seconds.
-    pub seconds: f64,
-}
+use crate::eval::{EvalReport, evaluate_blocking};
+use crate::wam::CandleWam;
 
 /// Replay figures of a stage.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ReplayRecord {
     /// Replay episodes.
     pub episodes: usize,
@@ -220,12 +46,8 @@ pub struct StageOutcome {
     pub replay: Option<ReplayRecord>,
     /// The replay the stage trained on.
     pub replay_episodes: Vec<Episode>,
-    /// The generated pseudo-trajectories (ReGen, ReGen-dagger).
-    pub trajectories: Vec<PseudoTrajectory>,
-    /// Their grounded re-execution.
-    pub grounded: Option<GroundedReport>,
-    /// PackNet's pruning of this stage.
-    pub prune: Option<PruneReport>,
+    /// The strategy's own analyses of the stage (its replay's and its end step's).
+    pub analyses: Analyses,
 }
 
 /// Runs stage `ctx.stage` of `strategy` from `model` (the previous stage's): stage 1 runs the base
@@ -252,9 +74,7 @@ pub fn run_stage(
             train: base.train,
             replay: None,
             replay_episodes: Vec::new(),
-            trajectories: Vec::new(),
-            grounded: None,
-            prune: base.prune,
+            analyses: base.analyses,
         });
     }
     let introduced = ctx.introduced().to_vec();
@@ -264,7 +84,7 @@ pub fn run_stage(
     }
     // Replay.
     let clock = Clock::start();
-    let Replay { episodes: replay, successes, trajectories, grounded } = strategy.replay(&model, ctx)?;
+    let Replay { episodes: replay, successes, mut analyses } = strategy.replay(&model, ctx)?;
     let replay_record = (!replay.is_empty()).then(|| {
         let steps: usize = replay.iter().map(|e| e.steps.len()).sum();
         ReplayRecord {
@@ -275,36 +95,38 @@ pub fn run_stage(
             seconds: clock.seconds(),
         }
     });
-    // Fine-tuning on the new task's demos plus the replay.
-    let set = {
-        let mut data = ctx.demos_of(&introduced);
-        data.extend(replay.iter().filter(|e| !e.steps.is_empty()));
-        ctx.config.sample_set(&model, &data, ctx.stage)?
+    // Fine-tuning on the new task's demos plus the replay, mixed per batch as the run says.
+    let data = {
+        let new = ctx.demos_of(&introduced);
+        let rep: Vec<&Episode> = replay.iter().collect();
+        ctx.stage_data(&model, &new, &rep)?
     };
     let mut trainer = strategy.trainer(model, ctx)?;
     if let Some(h) = strategy.hook(trainer.model(), ctx)? {
         trainer.set_hook(h);
     }
     (ctx.log)(&format!(
-        "{name} stage {}: fine-tuning on {} samples ({} replay episodes)",
+        "{name} stage {}: fine-tuning on {} samples ({} of {} replay episodes)",
         ctx.stage,
-        set.len(),
+        data.set.len(),
+        data.replay_samples(),
         replay.len()
     ));
-    let mut train = ctx.train(&mut trainer, &set, ctx.config.iters)?;
+    let mut train = ctx.train(&mut trainer, &data, ctx.config.finetune.iters)?;
     train.new_task_episodes = n_new;
     train.replay_episodes = replay.len();
     // End of stage.
-    let (model, prune) = strategy.end_stage(trainer.into_model(), ctx)?;
+    let mut model = trainer.into_model();
+    model.add_trained_tasks(&introduced);
+    let (model, end) = strategy.end_stage(model, ctx)?;
+    analyses.extend(end);
     Ok(StageOutcome {
         model,
         model_changed: true,
         train: Some(train),
         replay: replay_record,
         replay_episodes: replay,
-        trajectories,
-        grounded,
-        prune,
+        analyses,
     })
 }
 
@@ -323,17 +145,4 @@ pub fn evaluate_stage(
         out.push(evaluate_blocking(m, ctx.renderer, &c.eval_config(tasks, ctx.stage), &mut |_| Ok(()))?);
     }
     Ok(out)
-}
-
-/// Wall time of a step of the work.
-struct Clock(std::time::Instant);
-
-impl Clock {
-    fn start() -> Clock {
-        Clock(std::time::Instant::now())
-    }
-
-    fn seconds(&self) -> f64 {
-        self.0.elapsed().as_secs_f64()
-    }
 }

@@ -5,34 +5,26 @@ use crate::data::Episode;
 use crate::regen::GenerateConfig;
 use crate::render::Renderer;
 use crate::suites::Suite;
-use crate::wam::LoraConfig;
 use crate::wam::tests_model::{episode, tiny_model};
 
 fn demos() -> Vec<Episode> {
     (0..3).flat_map(|k| [episode(20, k, true, 32), episode(18, k, true, 32)]).collect()
 }
 
+/// The quick preset cut to a tiny model's scale: 1 trial, 3 steps of batch 4, 1 replay.
 fn config() -> ContinualConfig {
-    ContinualConfig {
-        suite: Suite::Goal,
-        plan: StagePlan { suite: Suite::Goal, stages: vec![vec![0, 1], vec![2]] },
-        trials: 1,
-        eval_batch: 4,
-        step_budget: Some(8),
-        exec_horizon: 8,
-        iters: 3,
-        batch: 4,
-        lr: 1e-3,
-        lora_lr: 1e-3,
-        aug_copies: 0,
-        replays: 1,
-        generate: GenerateConfig::default(),
-        ewc: EwcConfig { fisher_samples: 4, ..EwcConfig::default() },
-        lora: LoraConfig::default(),
-        packnet_prune: 0.5,
-        packnet_retrain: 2,
-        seed: 3,
-    }
+    let mut c = ContinualConfig::preset(Preset::Quick, Suite::Goal, &crate::wam::WamConfig::tiny());
+    c.plan = StagePlan { suite: Suite::Goal, stages: vec![vec![0, 1], vec![2]] };
+    c.demos_per_task = 2;
+    c.eval = StageEvalConfig { trials: 1, batch: 4, step_budget: Some(8), ..c.eval };
+    c.finetune = FinetuneConfig { iters: 3, batch: 4, lr: 1e-3, lora_lr: 1e-3, aug_copies: 0 };
+    c.replay.per_task = 1;
+    c.generate = GenerateConfig::default();
+    c.ewc = EwcConfig { fisher_samples: 4, ..EwcConfig::default() };
+    c.packnet = PackNetConfig { prune: 0.5, retrain: 2, check_trials: 1 };
+    c.seed = 3;
+    c.validate().unwrap();
+    c
 }
 
 fn renderer() -> Renderer {
@@ -95,10 +87,12 @@ fn regen_keeps_the_papers_loop_and_regen_chunk_the_chunk_loop() {
         let mut s = kind.plugin(&cfg, &model, None).unwrap();
         let mut ctx = StageContext { config: &cfg, stage: 2, demos: &demos, renderer: &mut r, log: &mut log };
         let out = run_stage(s.as_mut(), model.deep_clone().unwrap(), &mut ctx).unwrap();
-        assert_eq!(out.trajectories.len(), 2, "{kind}: one replay of each previous task");
-        assert!(out.trajectories.iter().all(|t| t.frame_stride == stride), "{kind}");
-        assert!(out.replay_episodes.iter().all(|e| e.meta.frame_stride as usize == stride), "{kind}");
-        assert_eq!(out.grounded.as_ref().unwrap().count, 2, "{kind}: every replay is grounded");
+        assert_eq!(out.replay_episodes.len(), 2, "{kind}: one replay of each previous task");
+        assert!(out.replay_episodes.iter().all(|e| e.meta.frame_stride.max(1) as usize == stride), "{kind}");
+        let grounded: crate::regen::GroundedReport = out.analyses.get(analyses::GROUNDED).unwrap().unwrap();
+        assert_eq!(grounded.count, 2, "{kind}: every replay is grounded");
+        let xy: XyPaths = out.analyses.get(analyses::XY).unwrap().unwrap();
+        assert_eq!(xy.imagined.len(), out.replay_episodes[0].steps.len(), "{kind}: the first replay's path");
     }
 }
 
@@ -129,12 +123,15 @@ fn packnet_prunes_in_the_base_stage_and_evaluates_per_stage_masks() {
     let mut ctx = StageContext { config: &cfg, stage: 1, demos: &demos, renderer: &mut r, log: &mut log };
     let base = run_stage(s.as_mut(), model, &mut ctx).unwrap();
     assert!(base.model_changed);
-    let prune = base.prune.as_ref().unwrap();
+    let check: PruneCheck = base.analyses.get(analyses::PRUNE).unwrap().unwrap();
+    let prune = &check.report;
     assert!(prune.pruned > 0 && prune.kept > 0, "{prune:?}");
     assert_eq!(base.train.as_ref().unwrap().steps, 2, "re-trained after pruning");
+    assert!(check.before.is_some() && check.pruned.is_some() && check.retrained.is_some(), "{check:?}");
     ctx.stage = 2;
     let out = run_stage(s.as_mut(), base.model, &mut ctx).unwrap();
-    assert_eq!(out.prune.as_ref().unwrap().stage, 1);
+    let check: PruneCheck = out.analyses.get(analyses::PRUNE).unwrap().unwrap();
+    assert_eq!(check.report.stage, 1);
     let reports = evaluate_stage(s.as_ref(), &out.model, &mut ctx).unwrap();
     let groups: Vec<Vec<usize>> = reports.iter().map(|r| r.tasks.iter().map(|t| t.task).collect()).collect();
     assert_eq!(groups, vec![vec![0, 1], vec![2]]);
@@ -152,4 +149,126 @@ fn a_stage_outside_the_plan_or_without_demos_is_an_error() {
     let mut ctx = StageContext { config: &cfg, stage: 2, demos: &only_base, renderer: &mut r, log: &mut log };
     let e = run_stage(s.as_mut(), model, &mut ctx).err().unwrap();
     assert!(e.to_string().contains("no demonstration"), "{e}");
+}
+
+#[test]
+fn packnet_retraining_recovers_what_pruning_cost() {
+    // Half of a trained tiny model's entries pruned: its loss on its own data rises; re-training the
+    // kept entries brings it back most of the way.
+    let demos = demos();
+    let mut cfg = config();
+    cfg.packnet = PackNetConfig { prune: 0.5, retrain: 60, check_trials: 0 };
+    cfg.finetune.lr = 3e-3;
+    let mut model = tiny_model(&demos.iter().collect::<Vec<_>>());
+    let own: Vec<&Episode> = demos.iter().filter(|e| e.meta.task < 2).collect();
+    let set = cfg.sample_set(&model, &own, 1).unwrap();
+    let mut trainer = crate::wam::Trainer::new(model, cfg.train_config(150, 3e-3)).unwrap();
+    let mut sampler = set.sampler(8, 1).unwrap();
+    for _ in 0..150 {
+        trainer.step(&sampler.next_batch(&set).unwrap()).unwrap();
+    }
+    model = trainer.into_model();
+    let (mut r, mut log) = (renderer(), |_: &str| {});
+    let mut s = Strategy::PackNet.plugin(&cfg, &model, None).unwrap();
+    let mut ctx = StageContext { config: &cfg, stage: 1, demos: &demos, renderer: &mut r, log: &mut log };
+    let base = run_stage(s.as_mut(), model, &mut ctx).unwrap();
+    let check: PruneCheck = base.analyses.get(analyses::PRUNE).unwrap().unwrap();
+    let [before, pruned, retrained] = check.loss;
+    assert!(check.before.is_none(), "no trials asked");
+    assert!(pruned > before, "pruning costs: {:?}", check.loss);
+    assert!(retrained < pruned, "re-training recovers: {:?}", check.loss);
+    assert!(retrained - before < 0.5 * (pruned - before), "most of the way: {:?}", check.loss);
+}
+
+#[test]
+fn every_batch_holds_the_replay_fraction_the_protocol_asks() {
+    let demos = demos();
+    let cfg = config();
+    let model = tiny_model(&demos.iter().collect::<Vec<_>>());
+    let (mut r, mut log) = (renderer(), |_: &str| {});
+    let ctx = StageContext { config: &cfg, stage: 2, demos: &demos, renderer: &mut r, log: &mut log };
+    let new: Vec<&Episode> = demos.iter().filter(|e| e.meta.task == 2).collect();
+    let replay: Vec<&Episode> = demos.iter().filter(|e| e.meta.task < 2).collect();
+    let data = ctx.stage_data(&model, &new, &replay).unwrap();
+    let n_new: usize = new.iter().map(|e| e.steps.len()).sum();
+    assert_eq!(data.new_samples, n_new, "the new task's samples come first");
+    assert_eq!(data.replay_samples(), replay.iter().map(|e| e.steps.len()).sum::<usize>());
+    let task_of = |i: usize| if i < data.new_samples { 2 } else { 0 };
+    for (mix, batch, want) in [
+        (ReplayMix::Fraction(0.5), 8, 4),
+        (ReplayMix::Fraction(0.25), 8, 2),
+        (ReplayMix::Fraction(0.0), 8, 0),
+    ] {
+        let mut sampler = MixedSampler::new(&data, batch, mix, 7).unwrap();
+        assert_eq!(sampler.replay_per_batch(), want);
+        let mut seen_replay = std::collections::BTreeSet::new();
+        for _ in 0..40 {
+            let idx = sampler.next_indices();
+            assert_eq!(idx.len(), batch);
+            assert_eq!(idx.iter().filter(|&&i| task_of(i) == 0).count(), want, "{mix:?}");
+            seen_replay.extend(idx.into_iter().filter(|&i| i >= data.new_samples));
+        }
+        if want > 0 {
+            assert_eq!(seen_replay.len(), data.replay_samples(), "every replay sample is drawn");
+        }
+        data.set.batch(&sampler.next_indices(), 0).unwrap();
+    }
+    // The union draws in proportion to the two sets' sizes; one side alone fills the batch.
+    let total = data.set.len() as f64;
+    let k = ReplayMix::Union.replay_per_batch(32, data.new_samples, data.replay_samples());
+    assert_eq!(k, (32.0 * data.replay_samples() as f64 / total).round() as usize);
+    assert_eq!(ReplayMix::Fraction(0.5).replay_per_batch(32, 0, 10), 32);
+    assert_eq!(ReplayMix::Fraction(0.5).replay_per_batch(32, 10, 0), 0);
+}
+
+#[test]
+fn presets_own_every_setting_and_take_the_models_inference_settings() {
+    let mut card = crate::wam::WamConfig::small();
+    card.inference = crate::wam::InferenceDefaults { exec_horizon: 4, temperature: 0.25 };
+    card.flow_steps = 7;
+    for preset in Preset::ALL {
+        let c = ContinualConfig::preset(preset, Suite::Object, &card);
+        c.validate().unwrap();
+        assert_eq!((c.eval.exec_horizon, c.eval.temperature, c.eval.flow_steps), (4, 0.25, 7), "{preset}");
+        let e = c.eval_config(vec![6], 2);
+        assert_eq!((e.exec_horizon, e.predict.temperature, e.predict.steps, e.stage), (4, 0.25, 7, 2));
+        assert_eq!(c.replay.mix, ReplayMix::Fraction(config::DEFAULT_REPLAY_FRACTION));
+        assert_eq!(preset.name().parse::<Preset>().unwrap(), preset);
+    }
+    let paper = ContinualConfig::preset(Preset::Paper, Suite::Goal, &card);
+    assert_eq!(paper.plan, StagePlan::paper(Suite::Goal));
+    assert_eq!((paper.eval.trials, paper.replay.per_task, paper.generate.t_max), (50, 10, 200));
+    assert_eq!(paper.finetune, config::PAPER_FINETUNE);
+    let kitchen = ContinualConfig::preset(Preset::Quick, Suite::Kitchen, &card);
+    assert_eq!(kitchen.plan.len(), 3);
+    for bad in [
+        ContinualConfig {
+            replay: ReplayConfig { mix: ReplayMix::Fraction(1.5), ..paper.replay },
+            ..paper.clone()
+        },
+        ContinualConfig { finetune: FinetuneConfig { lr: 0.0, ..paper.finetune }, ..paper.clone() },
+        ContinualConfig { eval: StageEvalConfig { exec_horizon: 17, ..paper.eval }, ..paper.clone() },
+        ContinualConfig { suite: Suite::Object, ..paper.clone() },
+    ] {
+        assert!(bad.validate().is_err(), "{bad:?}");
+    }
+    assert!("fast".parse::<Preset>().is_err());
+}
+
+#[test]
+fn rar_keeps_only_successes_when_asked() {
+    let demos = demos();
+    let mut cfg = config();
+    cfg.replay.per_task = 2;
+    let model = tiny_model(&demos.iter().collect::<Vec<_>>());
+    let (mut r, mut log) = (renderer(), |_: &str| {});
+    for only in [false, true] {
+        cfg.replay.rar_success_only = only;
+        let mut s = Strategy::Rar.plugin(&cfg, &model, None).unwrap();
+        let mut ctx = StageContext { config: &cfg, stage: 2, demos: &demos, renderer: &mut r, log: &mut log };
+        let replay = s.replay(&model, &mut ctx).unwrap();
+        // A tiny untrained model succeeds at nothing in 8 steps.
+        assert_eq!(replay.successes, 0);
+        assert_eq!(replay.episodes.len(), if only { 0 } else { 4 }, "success only: {only}");
+    }
 }

@@ -97,8 +97,6 @@ pub struct GenerateConfig {
     pub reach: f32,
     /// Samples per step; the one with the highest predicted value is kept (1 = plain sampling).
     pub best_of: usize,
-    /// Replays N per previous task.
-    pub replays: usize,
     /// Sampling options of the model; `predict.seed` is the base seed of every step's noise
     /// ([`super::step_seed`]).
     pub predict: PredictOptions,
@@ -107,7 +105,9 @@ pub struct GenerateConfig {
 }
 
 impl Default for GenerateConfig {
-    /// The paper's settings: T_max 200, window 3, threshold 0.99, reach 1.0, N = 10, no best-of.
+    /// The paper's settings: T_max 200, window 3, threshold 0.99, reach 1.0, no best-of (the
+    /// number of replays per task, the paper's N = [`DEFAULT_REPLAYS`], is the chain plan's:
+    /// [`super::plan_chains`]).
     fn default() -> Self {
         GenerateConfig {
             feedback: FeedbackLoop::Paper,
@@ -116,7 +116,6 @@ impl Default for GenerateConfig {
             threshold: DEFAULT_THRESHOLD,
             reach: DEFAULT_REACH,
             best_of: 1,
-            replays: DEFAULT_REPLAYS,
             predict: PredictOptions::default(),
             max_batch: DEFAULT_MAX_BATCH,
         }
@@ -141,8 +140,8 @@ impl GenerateConfig {
         }
     }
 
-    /// `self` with the loop and the sampling of [`Self::recommended`] (noise seed, horizon, rule,
-    /// replays and batch kept).
+    /// `self` with the loop and the sampling of [`Self::recommended`] (noise seed, horizon, rule
+    /// and batch kept).
     pub fn with_recommended_generator(self) -> GenerateConfig {
         let r = GenerateConfig::recommended();
         GenerateConfig {
@@ -156,7 +155,7 @@ impl GenerateConfig {
         }
     }
 
-    /// Checks the configuration: positive horizon, window, best-of, replays and batch; a window no
+    /// Checks the configuration: positive horizon, window, best-of and batch; a window no
     /// longer than the horizon; threshold and reach finite and within [0, 1]; a finite, non-negative
     /// temperature.
     pub fn validate(&self) -> Result<()> {
@@ -187,9 +186,6 @@ impl GenerateConfig {
         }
         if self.best_of == 0 {
             return bad("best-of must draw at least 1 sample per step".into());
-        }
-        if self.replays == 0 {
-            return bad("at least 1 replay per task is needed".into());
         }
         if self.max_batch == 0 {
             return bad("the batch size must be at least 1".into());

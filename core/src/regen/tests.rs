@@ -107,7 +107,7 @@ fn seeds(n: usize) -> Vec<Seed> {
 }
 
 fn cfg(t_max: usize) -> GenerateConfig {
-    GenerateConfig { t_max, replays: 2, max_batch: 7, ..GenerateConfig::default() }
+    GenerateConfig { t_max, max_batch: 7, ..GenerateConfig::default() }
 }
 
 fn never(_: &str, _: usize, _: u64) -> f32 {
@@ -120,7 +120,18 @@ fn run(
     seeds: &[Seed],
     tasks: &[usize],
 ) -> Vec<PseudoTrajectory> {
-    let chains = plan_chains(Suite::Goal, tasks, cfg.replays, seeds, SeedPolicy::Shared).unwrap();
+    run_n(model, cfg, seeds, tasks, 2)
+}
+
+/// [`run`] with `replays` chains per task.
+fn run_n(
+    model: &dyn WorldActionModel,
+    cfg: &GenerateConfig,
+    seeds: &[Seed],
+    tasks: &[usize],
+    replays: usize,
+) -> Vec<PseudoTrajectory> {
+    let chains = plan_chains(Suite::Goal, tasks, replays, seeds, SeedPolicy::Shared).unwrap();
     let mut last = None;
     let block = generate(model, cfg, seeds, &chains, &mut |p| last = Some(p.clone())).unwrap();
     let last = last.unwrap();
@@ -233,8 +244,8 @@ fn the_chunk_loop_records_the_actions_whose_outcome_the_fed_back_frame_predicts(
     assert!(fast.iter().all(|t| t.len() == 2 * CHUNK + 1 && t.stopped_by_value));
     // Block-wise equals the literal loop with best-of and any batch size.
     for (best_of, max_batch) in [(1, 1), (3, 5)] {
-        let c = GenerateConfig { best_of, max_batch, replays: 3, ..chunk_cfg(120) };
-        let trajs = run(&Counter(random_value), &c, &seeds, &[0, 2, 5]);
+        let c = GenerateConfig { best_of, max_batch, ..chunk_cfg(120) };
+        let trajs = run_n(&Counter(random_value), &c, &seeds, &[0, 2, 5], 3);
         assert!(best_of == 1 || trajs.iter().any(|t| t.stopped_by_value));
     }
     // Too short for one block and its terminal step.
@@ -311,14 +322,14 @@ fn random_value(i: &str, t: usize, s: u64) -> f32 {
 fn block_wise_equals_naive_with_best_of_and_any_batch() {
     let seeds = seeds(3);
     for (best_of, max_batch) in [(1, 1), (2, 7), (3, 64)] {
-        let c = GenerateConfig { best_of, max_batch, replays: 3, ..cfg(70) };
-        let trajs = run(&Counter(random_value), &c, &seeds, &[0, 2, 5]);
+        let c = GenerateConfig { best_of, max_batch, ..cfg(70) };
+        let trajs = run_n(&Counter(random_value), &c, &seeds, &[0, 2, 5], 3);
         assert!(trajs.iter().any(|t| t.stopped_by_value), "some chains stop early");
         let lens: Vec<usize> = trajs.iter().map(PseudoTrajectory::len).collect();
         assert!(lens.iter().any(|&l| l < 70) && lens.iter().any(|&l| l != lens[0]), "{lens:?}");
         let other = GenerateConfig { max_batch: 5, ..c };
         assert_same(
-            &run(&Counter(random_value), &other, &seeds, &[0, 2, 5]),
+            &run_n(&Counter(random_value), &other, &seeds, &[0, 2, 5], 3),
             &trajs,
             "batch size is irrelevant",
         );
@@ -391,14 +402,8 @@ fn tiny_candle_wam_block_wise_equals_naive_and_is_seeded() {
     let seeds = tiny_seeds(model.resolution());
     // One step's best-of samples per call, as the naive loop makes them: bitwise equal.
     // (Threshold 1: nothing exceeds it, every chain runs the three blocks to t_max.)
-    let c = GenerateConfig {
-        t_max: 34,
-        replays: 2,
-        max_batch: 2,
-        best_of: 2,
-        threshold: 1.0,
-        ..GenerateConfig::default()
-    };
+    let c =
+        GenerateConfig { t_max: 34, max_batch: 2, best_of: 2, threshold: 1.0, ..GenerateConfig::default() };
     let trajs = run(&model, &c, &seeds, &[0, 3]);
     assert!(trajs.iter().all(|t| t.len() == 34 && !t.stopped_by_value));
     assert!(trajs.iter().flat_map(|t| &t.steps).all(|s| (0.0..=1.0).contains(&s.value)));
@@ -487,7 +492,6 @@ fn bad_inputs_are_rejected() {
         GenerateConfig { threshold: 1.5, ..ok },
         GenerateConfig { reach: f32::NAN, ..ok },
         GenerateConfig { best_of: 0, ..ok },
-        GenerateConfig { replays: 0, ..ok },
         GenerateConfig { max_batch: 0, ..ok },
         GenerateConfig { predict: PredictOptions { temperature: -1.0, ..ok.predict }, ..ok },
     ] {
@@ -535,9 +539,9 @@ fn step_seeds_depend_on_every_coordinate() {
 #[test]
 fn the_step_wise_generator_streams_blocks_that_add_up_to_generate() {
     let seeds = seeds(3);
-    let c = GenerateConfig { replays: 2, ..cfg(70) };
+    let c = cfg(70);
     let model = Counter(random_value);
-    let chains = plan_chains(Suite::Goal, &[0, 2], c.replays, &seeds, SeedPolicy::Shared).unwrap();
+    let chains = plan_chains(Suite::Goal, &[0, 2], 2, &seeds, SeedPolicy::Shared).unwrap();
     let whole = generate(&model, &c, &seeds, &chains, &mut |_| {}).unwrap();
     let mut g = Generator::new(&model, c, seeds.clone(), chains.clone()).unwrap();
     let mut blocks = 0;

@@ -83,9 +83,9 @@ fn an_expert_oracle_imagines_the_expert_run_which_grounds_to_success() {
             init_id: Some(2),
         },
     };
-    let cfg = GenerateConfig { replays: 2, ..GenerateConfig::default() };
+    let cfg = GenerateConfig::default();
     let seeds = [seed];
-    let chains = plan_chains(suite, &[7], cfg.replays, &seeds, SeedPolicy::Shared).unwrap();
+    let chains = plan_chains(suite, &[7], 2, &seeds, SeedPolicy::Shared).unwrap();
     let trajs = generate(&oracle, &cfg, &seeds, &chains, &mut |_| {}).unwrap();
     for tr in &trajs {
         assert!(tr.stopped_by_value);

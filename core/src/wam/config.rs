@@ -120,6 +120,53 @@ pub struct WamConfig {
     pub text: TextEncoderConfig,
     /// Seed of the transformer's initial weights.
     pub seed: u64,
+    /// The inference settings this model is meant to run with (its card's): evaluation, continual
+    /// learning, the xArm bridge and the browser page use them unless told otherwise. A checkpoint
+    /// written before this field existed reads [`InferenceDefaults::default`].
+    #[serde(default)]
+    pub inference: InferenceDefaults,
+    /// The tasks the model has been trained on so far (every stage's, in order; empty: unknown, a
+    /// checkpoint written before this field existed). `regen eval` evaluates these by default.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub trained_tasks: Vec<usize>,
+}
+
+/// Inference settings that travel with a model (`WamConfig::inference`). The flow-step count is
+/// [`WamConfig::flow_steps`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct InferenceDefaults {
+    /// Actions of each predicted chunk executed before the model is queried again (1 ..= 16).
+    pub exec_horizon: usize,
+    /// Scale of the initial flow noise (0 = the mean prediction, 1 = as trained).
+    pub temperature: f32,
+}
+
+impl Default for InferenceDefaults {
+    /// Execute half a chunk, no noise: the settings every shipped base model was measured best with
+    /// (`models/MODEL_CARD.md`: object / goal / spatial 95 / 88 / 82% at T 0 and horizon 8, against
+    /// 80 / 68 / 76% at T 1).
+    fn default() -> Self {
+        InferenceDefaults { exec_horizon: CHUNK / 2, temperature: 0.0 }
+    }
+}
+
+impl InferenceDefaults {
+    /// Checks the horizon (1 ..= 16) and the temperature (finite, >= 0).
+    pub fn validate(&self) -> Result<()> {
+        if self.exec_horizon == 0 || self.exec_horizon > CHUNK {
+            return Err(Error::InvalidArgument(format!(
+                "the execution horizon {} must be in 1..={CHUNK}",
+                self.exec_horizon
+            )));
+        }
+        if !(self.temperature.is_finite() && self.temperature >= 0.0) {
+            return Err(Error::InvalidArgument(format!(
+                "the temperature {} must be finite and non-negative",
+                self.temperature
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// A residual scale that brings a 16-step latent change of the `small` tokenizer to about unit
@@ -154,6 +201,8 @@ impl WamConfig {
             tokenizer: TokenizerConfig::tiny(),
             text: TextEncoderConfig { dim: 64, ..TextEncoderConfig::default() },
             seed: 0,
+            inference: InferenceDefaults::default(),
+            trained_tasks: Vec::new(),
         }
     }
 
@@ -176,6 +225,8 @@ impl WamConfig {
             tokenizer: TokenizerConfig::small(),
             text: TextEncoderConfig::default(),
             seed: 0,
+            inference: InferenceDefaults::default(),
+            trained_tasks: Vec::new(),
         }
     }
 
@@ -293,6 +344,9 @@ impl WamConfig {
         }
         if self.flow_steps == 0 || self.text.dim == 0 {
             return bad("flow_steps and text.dim must be positive".into());
+        }
+        if let Err(e) = self.inference.validate() {
+            return bad(format!("inference: {e}"));
         }
         let w = &self.loss_weights;
         let ws = [w.action, w.latent, w.proprio, w.value];

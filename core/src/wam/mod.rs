@@ -29,7 +29,7 @@ pub(crate) mod value;
 
 pub use augment::AugmentConfig;
 pub use checkpoint::CheckpointConfig;
-pub use config::{FutureTarget, LossWeights, TimeSampling, TrainConfig, WamConfig};
+pub use config::{FutureTarget, InferenceDefaults, LossWeights, TimeSampling, TrainConfig, WamConfig};
 pub use dit::Condition;
 pub use ema::{Ema, EmaConfig};
 #[cfg(feature = "native")]

@@ -153,6 +153,23 @@ impl CandleWam {
         &self.config
     }
 
+    /// Records that the model has now been trained on `tasks` as well (appended in order, without
+    /// repeats; saved with the checkpoint as [`WamConfig::trained_tasks`]).
+    pub fn add_trained_tasks(&mut self, tasks: &[usize]) {
+        for &t in tasks {
+            if !self.config.trained_tasks.contains(&t) {
+                self.config.trained_tasks.push(t);
+            }
+        }
+    }
+
+    /// Sets the inference settings saved with the model ([`WamConfig::inference`]).
+    pub fn set_inference(&mut self, inference: super::config::InferenceDefaults) -> Result<()> {
+        inference.validate()?;
+        self.config.inference = inference;
+        Ok(())
+    }
+
     /// Normalisation statistics of actions and proprio.
     pub fn stats(&self) -> &NormStats {
         &self.stats

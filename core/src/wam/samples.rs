@@ -74,6 +74,8 @@ struct Sample {
     value: f32,
     /// Whether the episode failed (what it teaches: [`FailureTargets`]).
     failed: bool,
+    /// Index of the sample's episode among the set's non-empty episodes, in the order given.
+    episode: u32,
 }
 
 /// Every sample of a set of episodes with the frozen encodings precomputed (see the module docs).
@@ -165,7 +167,7 @@ impl SampleSet {
             }
             Ok(())
         };
-        for ep in episodes.iter().filter(|e| !e.steps.is_empty()) {
+        for (ep_index, ep) in episodes.iter().filter(|e| !e.steps.is_empty()).enumerate() {
             let instruction = match instructions.iter().position(|i| *i == ep.meta.instruction) {
                 Some(i) => i,
                 None => {
@@ -195,6 +197,7 @@ impl SampleSet {
                         actions: chunk,
                         value: value_target(t, len, ep.meta.success, CHUNK, GAMMA),
                         failed: !ep.meta.success,
+                        episode: ep_index as u32,
                     });
                 }
                 pending.push(step.obs.agentview.clone());
@@ -251,6 +254,12 @@ impl SampleSet {
     /// Number of samples (steps).
     pub fn len(&self) -> usize {
         self.samples.len()
+    }
+
+    /// Index of sample `i`'s episode among the non-empty episodes the set was built from, in their
+    /// order (samples follow their episodes' order).
+    pub fn episode_of(&self, i: usize) -> usize {
+        self.samples[i].episode as usize
     }
 
     /// Whether the set is empty (never, once built).
@@ -359,6 +368,11 @@ impl BatchSampler {
         }
         let rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5741_4D53_414D_504C);
         Ok(BatchSampler { len, batch_size, rng, order: (0..len).collect(), pos: len })
+    }
+
+    /// Samples per batch.
+    pub fn batch_size(&self) -> usize {
+        self.batch_size
     }
 
     /// The next batch of indices.

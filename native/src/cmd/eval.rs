@@ -35,9 +35,10 @@ use crate::ui::Ui;
 pub struct EvalArgs {
     #[command(flatten)]
     model: ModelArgs,
-    /// Tasks: `all`, a range `0-5`, a list `0,3,5` or a mix `0-3,7`.
-    #[arg(long, default_value = "all")]
-    tasks: TaskList,
+    /// Tasks: `all`, a range `0-5`, a list `0,3,5` or a mix `0-3,7` (default: the tasks the model
+    /// was trained on, its JSON's `trained_tasks`; all of the suite's when it does not say).
+    #[arg(long)]
+    tasks: Option<TaskList>,
     /// Trials per task (init states first-init .. first-init + trials).
     #[arg(long, default_value_t = 50, value_parser = parse_positive)]
     trials: usize,
@@ -47,21 +48,23 @@ pub struct EvalArgs {
     /// Index of the first init state.
     #[arg(long, default_value_t = 0)]
     first_init: usize,
-    /// Denoising (flow-integration) steps per prediction (0 = the model's default).
-    #[arg(long, default_value_t = 5)]
-    steps: usize,
+    /// Denoising (flow-integration) steps per prediction (default: the model's `flow_steps`).
+    #[arg(long, value_parser = parse_positive)]
+    steps: Option<usize>,
     /// Base seed of the model's sampling noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Scale of the initial noise (1 = as trained, 0 = the mean prediction).
-    #[arg(long, default_value_t = 1.0, value_parser = parse_noise)]
-    temperature: f32,
+    /// Scale of the initial noise (1 = as trained, 0 = the mean prediction; default: the model's
+    /// `inference.temperature`).
+    #[arg(long, value_parser = parse_noise)]
+    temperature: Option<f32>,
     /// Environments (closed loop) or samples (--imagine) per model call.
     #[arg(long, default_value_t = 50, value_parser = parse_positive)]
     batch: usize,
-    /// Actions of each predicted chunk executed before re-planning (closed loop; 1 to 16).
-    #[arg(long, default_value_t = regen_core::eval::DEFAULT_EXEC_HORIZON, value_parser = crate::args::parse_horizon)]
-    exec_horizon: usize,
+    /// Actions of each predicted chunk executed before re-planning (closed loop; 1 to 16; default:
+    /// the model's `inference.exec_horizon`).
+    #[arg(long, value_parser = crate::args::parse_horizon)]
+    exec_horizon: Option<usize>,
     /// Step budget per trial (default: the suite's: spatial 220, object 280, goal and kitchen 300).
     #[arg(long, value_parser = parse_budget)]
     max_steps: Option<u32>,
@@ -118,12 +121,23 @@ struct ImagineSummary {
 
 /// Runs `regen eval`.
 pub fn run(a: EvalArgs, ui: &Ui) -> anyhow::Result<()> {
-    let tasks = a.tasks.resolve(a.model.suite)?;
     let model = load_model_on(&a.model.path, &a.model.device)?;
-    let predict = PredictOptions { steps: a.steps, seed: a.seed, temperature: a.temperature };
+    let card = model.config();
+    let tasks = match &a.tasks {
+        Some(list) => list.resolve(a.model.suite)?,
+        None => TaskList::trained_or_all(&card.trained_tasks).resolve(a.model.suite)?,
+    };
+    let predict = PredictOptions {
+        steps: a.steps.unwrap_or(card.flow_steps),
+        seed: a.seed,
+        temperature: a.temperature.unwrap_or(card.inference.temperature),
+    };
     match &a.data {
         Some(data) if a.imagine => run_imagine(&a, ui, &model, &tasks, data, predict),
-        _ => run_closed_loop(&a, ui, &model, &tasks, predict),
+        _ => {
+            let horizon = a.exec_horizon.unwrap_or(model.config().inference.exec_horizon);
+            run_closed_loop(&a, ui, &model, &tasks, predict, horizon)
+        }
     }
 }
 
@@ -138,6 +152,7 @@ fn run_closed_loop(
     model: &dyn WorldActionModel,
     tasks: &[Task],
     predict: PredictOptions,
+    exec_horizon: usize,
 ) -> anyhow::Result<()> {
     let started = Instant::now();
     let cfg = EvalConfig {
@@ -148,7 +163,7 @@ fn run_closed_loop(
         max_batch: a.batch,
         step_budget: a.max_steps,
         record: a.save_rollouts.is_some(),
-        exec_horizon: a.exec_horizon,
+        exec_horizon,
         ..EvalConfig::new(a.model.suite, tasks.iter().map(|t| t.id).collect())
     };
     cfg.validate().map_err(|e| BadInput(e.to_string()))?;

@@ -187,7 +187,6 @@ pub fn run(a: GenerateArgs, ui: &Ui) -> anyhow::Result<()> {
         threshold: a.threshold,
         reach: a.reach,
         best_of: a.best_of,
-        replays: a.per_task,
         predict: PredictOptions { steps: a.steps, seed: a.seed, temperature: a.temperature },
         max_batch: a.batch,
     };

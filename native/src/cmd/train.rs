@@ -539,8 +539,15 @@ fn requested_config(a: &TrainArgs, tasks: &[usize]) -> anyhow::Result<RunConfig>
     })
 }
 
-/// A fresh model (tokenizer from its file, stats from the episodes) or the `--init` checkpoint.
+/// A fresh model (tokenizer from its file, stats from the episodes) or the `--init` checkpoint,
+/// recording the run's tasks among those it was trained on.
 fn build_model(cfg: &RunConfig, episodes: &[&Episode], device: &Device) -> anyhow::Result<CandleWam> {
+    let mut model = build_untagged(cfg, episodes, device)?;
+    model.add_trained_tasks(&cfg.tasks);
+    Ok(model)
+}
+
+fn build_untagged(cfg: &RunConfig, episodes: &[&Episode], device: &Device) -> anyhow::Result<CandleWam> {
     if let Some(init) = &cfg.init {
         return load_model_on(init, device);
     }

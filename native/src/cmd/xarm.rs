@@ -352,15 +352,19 @@ pub struct RunArgs {
     /// Control ticks before the run ends.
     #[arg(long, default_value_t = 300)]
     max_steps: usize,
-    /// Denoising steps of the model.
-    #[arg(long, default_value_t = 5)]
-    steps: usize,
+    /// Denoising steps of the model (default: the model's `flow_steps`).
+    #[arg(long, value_parser = crate::args::parse_positive)]
+    steps: Option<usize>,
+    /// Scale of the model's initial noise (default: the model's `inference.temperature`).
+    #[arg(long, value_parser = crate::args::parse_noise)]
+    temperature: Option<f32>,
     /// Seed of the model's noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Actions of each predicted chunk executed before re-planning (1 to 16).
-    #[arg(long, default_value_t = regen_core::eval::DEFAULT_EXEC_HORIZON, value_parser = crate::args::parse_horizon)]
-    exec_horizon: usize,
+    /// Actions of each predicted chunk executed before re-planning (1 to 16; default: the model's
+    /// `inference.exec_horizon`).
+    #[arg(long, value_parser = crate::args::parse_horizon)]
+    exec_horizon: Option<usize>,
     /// Test-split init state of the local scene (`--cameras sim`).
     #[arg(long, default_value_t = 0)]
     init: usize,
@@ -455,9 +459,7 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
             ServoArg::Cartesian => regen_xarm::bridge::ServoTarget::Cartesian,
         },
         max_steps: a.max_steps,
-        steps: a.steps,
         seed: a.seed,
-        exec_horizon: a.exec_horizon,
         limits,
         verbose: a.verbose,
         ..BridgeConfig::default()
@@ -484,6 +486,10 @@ fn run_policy(a: &RunArgs, ui: &Ui) -> anyhow::Result<()> {
         CameraKind::Pipe | CameraKind::Blank => None,
     };
     let model = crate::model_io::load_model(&a.model)?;
+    let card = model.config();
+    cfg.steps = a.steps.unwrap_or(card.flow_steps);
+    cfg.temperature = a.temperature.unwrap_or(card.inference.temperature);
+    cfg.exec_horizon = a.exec_horizon.unwrap_or(card.inference.exec_horizon);
     let res = regen_core::wam::Policy::resolution(&model);
     let mut sim_cameras = match &world {
         Some((_, w)) => Some(SimCameras::new(w.clone(), res)?),

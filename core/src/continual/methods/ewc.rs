@@ -5,9 +5,10 @@ use std::collections::HashMap;
 
 use candle_core::Tensor;
 
+use super::super::analyses::Analyses;
+use super::super::context::StageContext;
 use super::super::plugin::{BaseOutcome, ContinualStrategy};
-use super::super::runner::StageContext;
-use super::super::{Ewc, PruneReport, Strategy};
+use super::super::{Ewc, Strategy};
 use crate::error::Result;
 use crate::wam::{CandleWam, TrainHook};
 
@@ -58,14 +59,10 @@ impl ContinualStrategy for EwcMethod {
         Ok(Some(Box::new(self.ewc.hook(model)?)))
     }
 
-    fn end_stage(
-        &mut self,
-        model: CandleWam,
-        ctx: &mut StageContext<'_>,
-    ) -> Result<(CandleWam, Option<PruneReport>)> {
+    fn end_stage(&mut self, model: CandleWam, ctx: &mut StageContext<'_>) -> Result<(CandleWam, Analyses)> {
         let tasks = ctx.introduced().to_vec();
         self.consolidate_on(&model, &tasks, ctx)?;
-        Ok((model, None))
+        Ok((model, Analyses::new()))
     }
 
     fn state_tensors(&self) -> Result<Option<HashMap<String, Tensor>>> {

@@ -2,8 +2,9 @@
 //! after each stage (Seq-LoRA).
 
 use super::super::Strategy;
+use super::super::analyses::Analyses;
+use super::super::context::StageContext;
 use super::super::plugin::ContinualStrategy;
-use super::super::runner::StageContext;
 use crate::error::Result;
 use crate::wam::{CandleWam, Trainer};
 
@@ -29,15 +30,15 @@ impl ContinualStrategy for SeqLora {
         let mut lora = c.lora;
         lora.seed = c.seed.wrapping_add(ctx.stage as u64);
         let vars = model.attach_lora(&lora)?;
-        Trainer::with_vars(model, c.train_config(c.iters, c.lora_lr), vars)
+        Trainer::with_vars(model, c.train_config(c.finetune.iters, c.finetune.lora_lr), vars)
     }
 
     fn end_stage(
         &mut self,
         mut model: CandleWam,
         _ctx: &mut StageContext<'_>,
-    ) -> Result<(CandleWam, Option<super::super::PruneReport>)> {
+    ) -> Result<(CandleWam, Analyses)> {
         model.merge_lora()?;
-        Ok((model, None))
+        Ok((model, Analyses::new()))
     }
 }

@@ -4,12 +4,14 @@
 //! measure how real the replay is.
 
 use super::super::Strategy;
+use super::super::analyses::{Analyses, GROUNDED, XY, XyPaths};
+use super::super::context::StageContext;
 use super::super::plugin::{ContinualStrategy, Replay};
-use super::super::runner::StageContext;
+use crate::data::Episode;
 use crate::error::Result;
 use crate::regen::{
-    FeedbackLoop, GenerateConfig, Seed, SeedPolicy, dagger_seeds_blocking, generate, ground_blocking,
-    plan_chains,
+    FeedbackLoop, GenerateConfig, PseudoTrajectory, Seed, SeedPolicy, dagger_seeds_blocking, generate,
+    ground_blocking, plan_chains,
 };
 use crate::wam::CandleWam;
 
@@ -37,7 +39,7 @@ impl ContinualStrategy for GenerativeReplay {
         let previous = ctx.previous();
         let (seeds, policy) = if self.dagger {
             let mut seeds = Vec::new();
-            let indices: Vec<usize> = (0..c.replays).collect();
+            let indices: Vec<usize> = (0..c.replay.per_task).collect();
             for &t in &previous {
                 seeds.extend(dagger_seeds_blocking(c.suite, t, &indices, ctx.renderer)?);
             }
@@ -48,7 +50,7 @@ impl ContinualStrategy for GenerativeReplay {
                 ctx.demos_of(&introduced).into_iter().map(Seed::from_episode).collect::<Result<Vec<_>>>()?;
             (seeds, SeedPolicy::Shared)
         };
-        let chains = plan_chains(c.suite, &previous, c.replays, &seeds, policy)?;
+        let chains = plan_chains(c.suite, &previous, c.replay.per_task, &seeds, policy)?;
         let name = self.kind();
         (ctx.log)(&format!("{name} stage {}: generating {} pseudo-trajectories", ctx.stage, chains.len()));
         let mut gen_cfg = c.generate;
@@ -64,6 +66,24 @@ impl ContinualStrategy for GenerativeReplay {
         (ctx.log)(&format!("{name} stage {}: grounding", ctx.stage));
         let grounded = ground_blocking(c.suite, &trajectories, ctx.renderer, &mut |_, _| {})?;
         let episodes = trajectories.iter().map(|t| t.to_episode(c.suite, ctx.stage as u32)).collect();
-        Ok(Replay { episodes, successes, trajectories, grounded: Some(grounded) })
+        let mut analyses = Analyses::new();
+        analyses.insert(GROUNDED, &grounded)?;
+        if let Some(xy) = xy_paths(ctx.demos, &trajectories) {
+            analyses.insert(XY, &xy)?;
+        }
+        Ok(Replay { episodes, successes, analyses })
     }
+}
+
+/// The first pseudo-trajectory of the first previous task against that task's first
+/// demonstration in `demos`.
+pub fn xy_paths(demos: &[Episode], trajs: &[PseudoTrajectory]) -> Option<XyPaths> {
+    let tr = trajs.first()?;
+    let demo = demos.iter().find(|e| e.meta.task == tr.task)?;
+    let xy = |p: &[f32; 9]| (f64::from(p[0]), f64::from(p[1]));
+    Some(XyPaths {
+        task: tr.task,
+        imagined: tr.steps.iter().map(|s| xy(&s.obs.proprio)).collect(),
+        demonstrated: demo.steps.iter().map(|s| xy(&s.obs.proprio)).collect(),
+    })
 }

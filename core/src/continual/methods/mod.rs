@@ -16,8 +16,8 @@ pub use self::finetune::{SeqFt, SeqLora};
 pub use self::generative::GenerativeReplay;
 pub use self::packnet::PackNetMethod;
 pub use self::replay::{ExperienceReplay, RolloutReplay};
+use super::config::ContinualConfig;
 use super::plugin::ContinualStrategy;
-use super::runner::ContinualConfig;
 use super::{Ewc, PackNet, Strategy};
 use crate::error::Result;
 use crate::regen::FeedbackLoop;
@@ -42,7 +42,7 @@ impl Strategy {
             })),
             Strategy::PackNet => Box::new(PackNetMethod::new(match &saved {
                 Some(t) => PackNet::from_tensors(model, t)?,
-                None => PackNet::new(model, config.packnet_prune)?,
+                None => PackNet::new(model, config.packnet.prune)?,
             })),
             Strategy::Er => Box::new(ExperienceReplay),
             Strategy::Rar => Box::new(RolloutReplay),

@@ -5,12 +5,17 @@ use std::collections::HashMap;
 
 use candle_core::Tensor;
 
+use super::super::analyses::{Analyses, PRUNE};
+use super::super::context::{StageContext, TrainRecord};
 use super::super::plan::StagePlan;
 use super::super::plugin::{BaseOutcome, ContinualStrategy};
-use super::super::runner::{StageContext, TrainRecord};
-use super::super::{PackNet, PruneReport, Strategy};
+use super::super::{PackNet, PruneCheck, Strategy};
 use crate::error::Result;
-use crate::wam::{CandleWam, TrainHook, Trainer};
+use crate::eval::evaluate_blocking;
+use crate::wam::{Batch, CandleWam, TrainHook, Trainer};
+
+/// Samples of the fixed loss probe of [`PruneCheck::loss`].
+const LOSS_PROBE: usize = 64;
 
 /// PackNet ([`PackNet`] holds the per-entry owners).
 pub struct PackNetMethod {
@@ -29,7 +34,7 @@ impl PackNetMethod {
     }
 
     /// Re-trains the entries stage `ctx.stage` kept on the stage's own demonstrations
-    /// (`packnet_retrain` steps; none with 0).
+    /// (`packnet.retrain` steps; none with 0).
     fn retrain(
         &self,
         model: CandleWam,
@@ -37,17 +42,83 @@ impl PackNetMethod {
     ) -> Result<(CandleWam, Option<TrainRecord>)> {
         let owner = (ctx.stage - 1) as u8;
         let c = ctx.config;
-        if c.packnet_retrain == 0 {
+        if c.packnet.retrain == 0 {
             return Ok((model, None));
         }
         let tasks = ctx.introduced().to_vec();
         let own = ctx.demos_of(&tasks);
-        let set = c.sample_set(&model, &own, ctx.stage)?;
+        let data = ctx.stage_data(&model, &own, &[])?;
         let hook = self.net.retrain_hook(&model, owner)?;
-        let mut trainer = Trainer::new(model, c.train_config(c.packnet_retrain, c.lr))?;
+        let mut trainer = Trainer::new(model, c.train_config(c.packnet.retrain, c.finetune.lr))?;
         trainer.set_hook(Box::new(hook));
-        let rec = ctx.train(&mut trainer, &set, c.packnet_retrain)?;
+        let rec = ctx.train(&mut trainer, &data, c.packnet.retrain)?;
         Ok((trainer.into_model(), Some(rec)))
+    }
+
+    /// Mean success of the stage's own tasks with `model` (`packnet.check_trials` per task; `None`
+    /// with 0), under the stage's mask once the stage owns entries.
+    fn own_success(
+        &self,
+        model: &CandleWam,
+        masked: bool,
+        ctx: &mut StageContext<'_>,
+    ) -> Result<Option<f64>> {
+        let c = ctx.config;
+        if c.packnet.check_trials == 0 {
+            return Ok(None);
+        }
+        let m = if masked { Some(self.net.masked_for_stage(model, (ctx.stage - 1) as u8)?) } else { None };
+        let mut cfg = c.eval_config(ctx.introduced().to_vec(), ctx.stage);
+        cfg.trials = c.packnet.check_trials;
+        let report = evaluate_blocking(m.as_ref().unwrap_or(model), ctx.renderer, &cfg, &mut |_| Ok(()))?;
+        let rates: Vec<f64> = report.tasks.iter().map(|t| t.success_rate).collect();
+        Ok(Some(rates.iter().sum::<f64>() / rates.len().max(1) as f64))
+    }
+
+    /// The loss of `model` (under the stage's mask with `masked`) on `batch`.
+    fn own_loss(&self, model: &CandleWam, masked: bool, batch: &Batch, stage: usize) -> Result<f32> {
+        let m = if masked { Some(self.net.masked_for_stage(model, (stage - 1) as u8)?) } else { None };
+        Ok(m.as_ref().unwrap_or(model).loss(batch)?.to_scalar::<f32>()?)
+    }
+
+    /// Prunes the stage, re-trains what it kept, and measures both on the stage's own tasks.
+    fn prune_and_retrain(
+        &mut self,
+        model: CandleWam,
+        ctx: &mut StageContext<'_>,
+    ) -> Result<(CandleWam, Option<TrainRecord>, Analyses)> {
+        let stage = ctx.stage;
+        let probe = {
+            let own = ctx.demos_of(ctx.introduced());
+            let set = ctx.config.sample_set(&model, &own, stage)?;
+            let n = set.len().min(LOSS_PROBE);
+            let step = (set.len() / n.max(1)).max(1);
+            set.batch(&(0..n).map(|i| i * step).collect::<Vec<_>>(), ctx.config.seed ^ 0x504B_4E54)?
+        };
+        let before = self.own_success(&model, false, ctx)?;
+        let l0 = self.own_loss(&model, false, &probe, stage)?;
+        let report = self.net.prune_stage(&model, (stage - 1) as u8)?;
+        let pruned = self.own_success(&model, true, ctx)?;
+        let l1 = self.own_loss(&model, true, &probe, stage)?;
+        let (model, train) = self.retrain(model, ctx)?;
+        let retrained = self.own_success(&model, true, ctx)?;
+        let l2 = self.own_loss(&model, true, &probe, stage)?;
+        let check = PruneCheck {
+            report,
+            trials: ctx.config.packnet.check_trials,
+            before,
+            pruned,
+            retrained,
+            loss: [l0, l1, l2],
+        };
+        (ctx.log)(&format!(
+            "packnet stage {stage}: kept {} of {} free entries; own tasks {before:?} -> pruned {pruned:?} -> \
+             re-trained {retrained:?}, loss {l0:.4} -> {l1:.4} -> {l2:.4}",
+            check.report.kept, check.report.free_before
+        ));
+        let mut analyses = Analyses::new();
+        analyses.insert(PRUNE, &check)?;
+        Ok((model, train, analyses))
     }
 }
 
@@ -57,24 +128,17 @@ impl ContinualStrategy for PackNetMethod {
     }
 
     fn base_stage(&mut self, model: CandleWam, ctx: &mut StageContext<'_>) -> Result<BaseOutcome> {
-        let prune = self.net.prune_stage(&model, 0)?;
-        (ctx.log)(&format!("packnet stage 1: pruned {:?}", Some(&prune)));
-        let (model, train) = self.retrain(model, ctx)?;
-        Ok(BaseOutcome { model, changed: true, train, prune: Some(prune) })
+        let (model, train, analyses) = self.prune_and_retrain(model, ctx)?;
+        Ok(BaseOutcome { model, changed: true, train, analyses })
     }
 
     fn hook(&self, model: &CandleWam, ctx: &mut StageContext<'_>) -> Result<Option<Box<dyn TrainHook>>> {
         Ok(Some(Box::new(self.net.hook(model, (ctx.stage - 1) as u8)?)))
     }
 
-    fn end_stage(
-        &mut self,
-        model: CandleWam,
-        ctx: &mut StageContext<'_>,
-    ) -> Result<(CandleWam, Option<PruneReport>)> {
-        let prune = self.net.prune_stage(&model, (ctx.stage - 1) as u8)?;
-        let (model, _) = self.retrain(model, ctx)?;
-        Ok((model, Some(prune)))
+    fn end_stage(&mut self, model: CandleWam, ctx: &mut StageContext<'_>) -> Result<(CandleWam, Analyses)> {
+        let (model, _, analyses) = self.prune_and_retrain(model, ctx)?;
+        Ok((model, analyses))
     }
 
     fn model_for_stage(&self, model: &CandleWam, stage: usize) -> Result<Option<CandleWam>> {

@@ -2,15 +2,15 @@
 //! policy's own simulator rollouts (RAR).
 
 use super::super::Strategy;
+use super::super::context::StageContext;
 use super::super::plugin::{ContinualStrategy, Replay};
-use super::super::runner::StageContext;
 use super::super::select_real_replay;
 use crate::error::Result;
 use crate::eval::evaluate_blocking;
 use crate::suites::Split;
 use crate::wam::CandleWam;
 
-/// ER: `replays` stored demonstrations of each previous task ([`select_real_replay`]).
+/// ER: `replay.per_task` stored demonstrations of each previous task ([`select_real_replay`]).
 pub struct ExperienceReplay;
 
 impl ContinualStrategy for ExperienceReplay {
@@ -20,15 +20,17 @@ impl ContinualStrategy for ExperienceReplay {
 
     fn replay(&mut self, _model: &CandleWam, ctx: &mut StageContext<'_>) -> Result<Replay> {
         let previous = ctx.previous();
-        let episodes: Vec<_> =
-            select_real_replay(ctx.demos, &previous, ctx.config.replays).into_iter().cloned().collect();
+        let episodes: Vec<_> = select_real_replay(ctx.demos, &previous, ctx.config.replay.per_task)
+            .into_iter()
+            .cloned()
+            .collect();
         let successes = episodes.iter().filter(|e| e.meta.success).count();
         Ok(Replay { episodes, successes, ..Replay::default() })
     }
 }
 
-/// RAR: `replays` recorded rollouts of the previous stage's model on each previous task, from
-/// train-split init states.
+/// RAR: `replay.per_task` recorded rollouts of the previous stage's model on each previous task,
+/// from train-split init states; with `replay.rar_success_only`, only the successful ones.
 pub struct RolloutReplay;
 
 impl ContinualStrategy for RolloutReplay {
@@ -45,7 +47,7 @@ impl ContinualStrategy for RolloutReplay {
         ));
         let mut cfg = ctx.config.eval_config(previous, ctx.stage);
         cfg.split = Split::Train;
-        cfg.trials = ctx.config.replays;
+        cfg.trials = ctx.config.replay.per_task;
         cfg.record = true;
         let mut episodes = Vec::new();
         evaluate_blocking(model, ctx.renderer, &cfg, &mut |prog| {
@@ -55,6 +57,9 @@ impl ContinualStrategy for RolloutReplay {
             Ok(())
         })?;
         let successes = episodes.iter().filter(|e| e.meta.success).count();
+        if ctx.config.replay.rar_success_only {
+            episodes.retain(|e| e.meta.success);
+        }
         Ok(Replay { episodes, successes, ..Replay::default() })
     }
 }

@@ -25,18 +25,17 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
-use regen_core::continual::{ContinualConfig, EwcConfig, StagePlan, Strategy};
+use regen_core::continual::{ContinualConfig, Preset, ReplayMix, StagePlan, Strategy};
 use regen_core::data::Episode;
 use regen_core::eval::{EvalReport, evaluate_blocking};
 use regen_core::render::Renderer;
 use regen_core::suites::Suite;
-use regen_core::wam::LoraConfig;
 
-use self::protocol::{Protocol, generate_config, preset};
+use self::protocol::Protocol;
 use self::stage::{Shared, StageRecord, read_record, run_method};
-use crate::args::{parse_positive, parse_suite};
+use crate::args::{parse_noise, parse_positive, parse_suite};
 use crate::errors::BadInput;
-use crate::model_io::{load_config, load_episodes, load_model, write_atomic};
+use crate::model_io::{load_config, load_episodes, load_model_on, parse_device, write_atomic};
 use crate::ui::Ui;
 
 /// `regen continual`.
@@ -45,7 +44,8 @@ pub struct ContinualArgs {
     /// Suite.
     #[arg(long, value_parser = parse_suite)]
     suite: Suite,
-    /// Methods, comma-separated (seq-ft, seq-lora, ewc, packnet, er, rar, regen, regen-dagger) or `all`.
+    /// Methods, comma-separated (seq-ft, seq-lora, ewc, packnet, er, rar, regen, regen-dagger,
+    /// regen-chunk) or `all`.
     #[arg(long, default_value = "all")]
     methods: String,
     /// `quick` (minutes: 3 stages, few steps, trials and replays) or `paper` (the paper's protocol as
@@ -70,6 +70,17 @@ pub struct ContinualArgs {
     /// Fine-tuning steps per stage (default: the preset's).
     #[arg(long, value_parser = parse_positive)]
     iters: Option<usize>,
+    /// Peak learning rate of a stage's full fine-tuning (default: the preset's).
+    #[arg(long, value_parser = parse_lr)]
+    lr: Option<f64>,
+    /// Fraction of every mini-batch drawn from the replay (ER, RAR, ReGen and its variants; 0 to
+    /// 1), or `union` for uniform sampling over new and replay samples together (the paper's
+    /// D ∪ R). Default: the preset's (0.5).
+    #[arg(long, value_parser = parse_mix)]
+    replay_fraction: Option<ReplayMix>,
+    /// RAR replays only its successful rollouts.
+    #[arg(long)]
+    rar_success_only: bool,
     /// Mini-batch size of fine-tuning (default: the preset's).
     #[arg(long, value_parser = parse_positive)]
     batch: Option<usize>,
@@ -85,9 +96,20 @@ pub struct ContinualArgs {
     /// Step budget of an evaluation trial (default: the suite's, as the paper).
     #[arg(long, value_parser = parse_positive)]
     max_steps: Option<usize>,
-    /// Actions of each predicted chunk executed before re-planning in the evaluations (1 to 16).
-    #[arg(long, default_value_t = regen_core::eval::DEFAULT_EXEC_HORIZON, value_parser = crate::args::parse_horizon)]
-    exec_horizon: usize,
+    /// Actions of each predicted chunk executed before re-planning in the evaluations (1 to 16;
+    /// default: the base model's `inference.exec_horizon`).
+    #[arg(long, value_parser = crate::args::parse_horizon)]
+    exec_horizon: Option<usize>,
+    /// Scale of the initial noise in the evaluations (default: the base model's
+    /// `inference.temperature`).
+    #[arg(long, value_parser = parse_noise)]
+    temperature: Option<f32>,
+    /// Flow steps per prediction in the evaluations (default: the base model's `flow_steps`).
+    #[arg(long, value_parser = parse_positive)]
+    flow_steps: Option<usize>,
+    /// Where the models train and run: `cpu` or `cuda[:N]` (a CUDA build).
+    #[arg(long, default_value = "cpu", value_parser = parse_device)]
+    device: candle_core::Device,
     /// Base seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -106,43 +128,61 @@ fn default_base(suite: Suite) -> PathBuf {
     }
 }
 
-/// The protocol the flags ask for.
+/// `--lr`: a positive, finite learning rate.
+fn parse_lr(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("`{s}` is not a positive learning rate")),
+    }
+}
+
+/// `--replay-fraction`: `union` or a fraction in [0, 1].
+fn parse_mix(s: &str) -> Result<ReplayMix, String> {
+    if s == "union" {
+        return Ok(ReplayMix::Union);
+    }
+    match s.parse::<f64>() {
+        Ok(v) if (0.0..=1.0).contains(&v) => Ok(ReplayMix::Fraction(v)),
+        _ => Err(format!("`{s}` is neither `union` nor a fraction in [0, 1]")),
+    }
+}
+
+/// The protocol the flags ask for: the preset's ([`ContinualConfig::preset`], evaluated at the
+/// base model's inference settings), then the flags.
 fn requested(a: &ContinualArgs) -> anyhow::Result<Protocol> {
-    let pre = preset(&a.preset, a.suite)
-        .ok_or_else(|| BadInput(format!("unknown preset `{}` (expected quick or paper)", a.preset)))?;
+    let preset: Preset = a.preset.parse().map_err(|e: regen_core::Error| BadInput(e.to_string()))?;
     let mut methods = Strategy::parse_list(&a.methods).map_err(|e| BadInput(e.to_string()))?;
     methods.sort(); // the paper's table order
-    let stages = a.stages.unwrap_or(pre.stages);
-    let plan = StagePlan::first_stages(a.suite, stages).map_err(|e| BadInput(e.to_string()))?;
     let base_model = a.base.clone().unwrap_or_else(|| default_base(a.suite));
-    let cfg = load_config(&base_model).map_err(|e| BadInput(format!("base model: {e:#}")))?;
-    let replays = a.replays.unwrap_or(pre.replays);
+    let card = load_config(&base_model).map_err(|e| BadInput(format!("base model: {e:#}")))?;
+    let mut c = ContinualConfig::preset(preset, a.suite, &card.wam);
+    if let Some(n) = a.stages {
+        c.plan = StagePlan::first_stages(a.suite, n).map_err(|e| BadInput(e.to_string()))?;
+    }
+    let f = &mut c.finetune;
+    f.iters = a.iters.unwrap_or(f.iters);
+    f.batch = a.batch.unwrap_or(f.batch);
+    f.lr = a.lr.unwrap_or(f.lr);
+    c.replay.per_task = a.replays.unwrap_or(c.replay.per_task);
+    c.replay.mix = a.replay_fraction.unwrap_or(c.replay.mix);
+    c.replay.rar_success_only = a.rar_success_only;
+    c.generate.t_max = a.t_max.unwrap_or(c.generate.t_max);
+    c.generate.predict.seed = a.seed;
+    c.demos_per_task = a.demos_per_task.unwrap_or(c.demos_per_task).min(regen_core::suites::TRAIN_INITS);
+    let e = &mut c.eval;
+    e.trials = a.trials.unwrap_or(e.trials);
+    e.step_budget = a.max_steps.map(|s| s as u32);
+    e.exec_horizon = a.exec_horizon.unwrap_or(e.exec_horizon);
+    e.temperature = a.temperature.unwrap_or(e.temperature);
+    e.flow_steps = a.flow_steps.unwrap_or(e.flow_steps);
+    c.seed = a.seed;
+    c.validate().map_err(|e| BadInput(e.to_string()))?;
     Ok(Protocol {
-        preset: a.preset.clone(),
+        preset: preset.name().to_string(),
         methods,
         base_model,
-        resolution: cfg.wam.resolution() as u32,
-        demos_per_task: a.demos_per_task.unwrap_or(pre.demos_per_task).min(regen_core::suites::TRAIN_INITS),
-        config: ContinualConfig {
-            suite: a.suite,
-            plan,
-            trials: a.trials.unwrap_or(pre.trials),
-            eval_batch: 50,
-            step_budget: a.max_steps.map(|s| s as u32),
-            exec_horizon: a.exec_horizon,
-            iters: a.iters.unwrap_or(pre.iters),
-            batch: a.batch.unwrap_or(pre.batch),
-            lr: 1e-4,
-            lora_lr: 5e-4,
-            aug_copies: pre.aug_copies,
-            replays,
-            generate: generate_config(a.t_max.unwrap_or(pre.t_max), replays, a.seed),
-            ewc: EwcConfig { fisher_samples: pre.fisher_samples, ..EwcConfig::default() },
-            lora: LoraConfig::default(),
-            packnet_prune: 0.75,
-            packnet_retrain: pre.packnet_retrain,
-            seed: a.seed,
-        },
+        resolution: card.wam.resolution() as u32,
+        config: c,
     })
 }
 
@@ -155,7 +195,13 @@ pub fn run(a: ContinualArgs, ui: &Ui) -> anyhow::Result<()> {
         // Worker: the parent wrote plan.json and prepared the data.
         let method: Strategy = only.parse().map_err(|e: regen_core::Error| BadInput(e.to_string()))?;
         let (demos, base_eval) = prepare(&a, &protocol, ui)?;
-        let sh = Shared { protocol: &protocol, out: &a.out, demos: &demos, base_eval: &base_eval };
+        let sh = Shared {
+            protocol: &protocol,
+            out: &a.out,
+            demos: &demos,
+            base_eval: &base_eval,
+            device: &a.device,
+        };
         run_method(&sh, method, &mut |line| eprintln!("{line}"))?;
         return Ok(());
     }
@@ -177,7 +223,8 @@ pub fn run(a: ContinualArgs, ui: &Ui) -> anyhow::Result<()> {
         write_atomic(&a.out.join("commit.txt"), commit.as_bytes())?;
     }
     let (demos, base_eval) = prepare(&a, &protocol, ui)?;
-    let sh = Shared { protocol: &protocol, out: &a.out, demos: &demos, base_eval: &base_eval };
+    let sh =
+        Shared { protocol: &protocol, out: &a.out, demos: &demos, base_eval: &base_eval, device: &a.device };
     let failures = if a.jobs > 1 && protocol.methods.len() > 1 {
         run_workers(&a, &protocol, ui)?
     } else {
@@ -236,19 +283,22 @@ fn prepare(a: &ContinualArgs, p: &Protocol, ui: &Ui) -> anyhow::Result<(Vec<Epis
     let data = a.data.clone().unwrap_or_else(|| a.out.join("demos"));
     let tasks: Vec<usize> = p.config.plan.stages.iter().flatten().copied().collect();
     if a.data.is_none() && a.only.is_none() {
-        ui.notice(None, &format!("recording {} demos per task into {}", p.demos_per_task, data.display()));
+        ui.notice(
+            None,
+            &format!("recording {} demos per task into {}", p.config.demos_per_task, data.display()),
+        );
         let list = tasks.iter().map(usize::to_string).collect::<Vec<_>>().join(",");
         crate::cmd::sim::record_train_demos(
             p.config.suite,
             &list,
-            p.demos_per_task,
+            p.config.demos_per_task,
             p.resolution,
             p.config.seed,
             &data,
         )?;
     }
     let mut demos = load_episodes(&data, p.config.suite.name(), &tasks)?;
-    demos.retain(|e| e.meta.init_id.is_none_or(|i| (i as usize) < p.demos_per_task));
+    demos.retain(|e| e.meta.init_id.is_none_or(|i| (i as usize) < p.config.demos_per_task));
     for &t in &tasks {
         if !demos.iter().any(|e| e.meta.task == t) {
             return Err(BadInput(format!(
@@ -272,7 +322,7 @@ fn prepare(a: &ContinualArgs, p: &Protocol, ui: &Ui) -> anyhow::Result<(Vec<Epis
         serde_json::from_str(&std::fs::read_to_string(&file)?)?
     } else {
         anyhow::ensure!(a.only.is_none(), "{} is missing (the parent writes it)", file.display());
-        let model = load_model(&p.base_model)?;
+        let model = load_model_on(&p.base_model, &a.device)?;
         let mut renderer =
             pollster::block_on(Renderer::new(model.resolution())).context("cannot start the renderer")?;
         let cfg = p.config.eval_config(p.config.plan.stages[0].clone(), 1);

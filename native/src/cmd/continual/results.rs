@@ -170,16 +170,29 @@ pub fn markdown(r: &Results) -> String {
         })
         .collect();
     let mut md = format!("# Continual learning on {} (preset `{}`)\n\n", r.suite, r.preset);
+    let c = &p.config;
+    let mix = match c.replay.mix {
+        regen_core::continual::ReplayMix::Union => "uniform over new and replay samples".to_string(),
+        regen_core::continual::ReplayMix::Fraction(f) => format!("{:.0}% of every batch", f * 100.0),
+    };
     md += &format!(
-        "Stages {:?}; {} trials per task (test split); {} fine-tuning steps x batch {} per stage; {} \
-         replays per previous task; base model `{}`; seed {}; started at commit {}, written at {}.\n\n",
-        p.config.plan.stages,
-        p.config.trials,
-        p.config.iters,
-        p.config.batch,
-        p.config.replays,
+        "Stages {:?}; {} test trials per task at execution horizon {}, temperature {}, {} flow steps; \
+         {} demonstrations per task; stage recipe {} steps x batch {} at lr {:e} ({} augmented \
+         copies); {} replays per previous task, replay {mix}; base model `{}`; seed {}; started at \
+         commit {}, written at {}.\n\n",
+        c.plan.stages,
+        c.eval.trials,
+        c.eval.exec_horizon,
+        c.eval.temperature,
+        c.eval.flow_steps,
+        c.demos_per_task,
+        c.finetune.iters,
+        c.finetune.batch,
+        c.finetune.lr,
+        c.finetune.aug_copies,
+        c.replay.per_task,
         p.base_model.display(),
-        p.config.seed,
+        c.seed,
         r.started_at_commit.as_deref().unwrap_or("unknown"),
         r.git_commit.as_deref().unwrap_or("unknown")
     );
@@ -212,7 +225,7 @@ pub fn markdown(r: &Results) -> String {
         for s in m.stages.iter().filter(|s| s.stage > 1) {
             let replay =
                 s.replay.as_ref().map_or("—".into(), |r| format!("{} ({})", r.episodes, r.successes));
-            let (im, gr, psnr) = match &s.grounded {
+            let (im, gr, psnr) = match &s.grounded() {
                 Some(g) => (
                     format!("{:.0}%", g.imagined_success_rate * 100.0),
                     format!("{:.0}%", g.grounded_success_rate * 100.0),
@@ -220,11 +233,31 @@ pub fn markdown(r: &Results) -> String {
                 ),
                 None => ("—".into(), "—".into(), "—".into()),
             };
-            let drift = s.drift.map_or("—".into(), |d| format!("{d:.3}"));
+            let drift = s.drift().map_or("—".into(), |d| format!("{d:.3}"));
             md += &format!(
                 "| {} | {} | {replay} | {im} | {gr} | {psnr} | {drift} |\n",
                 m.method.label(),
                 s.stage
+            );
+        }
+    }
+    let checks: Vec<(usize, _)> = r
+        .methods
+        .iter()
+        .flat_map(|m| m.stages.iter().filter_map(|s| s.prune().map(|c| (s.stage, c))))
+        .collect();
+    if !checks.is_empty() {
+        md += "\n## PackNet pruning\n\nEach stage's own tasks before pruning, with the kept entries alone, and after re-training them (percent).\n\n| Stage | Free entries | Kept | Trials per task | Before | Pruned | Re-trained |\n|---|---|---|---|---|---|---|\n";
+        let pct = |v: Option<f64>| v.map_or("—".into(), |x| format!("{:.1}", x * 100.0));
+        for (stage, c) in checks {
+            md += &format!(
+                "| {stage} | {} | {} | {} | {} | {} | {} |\n",
+                c.report.free_before,
+                c.report.kept,
+                c.trials,
+                pct(c.before),
+                pct(c.pruned),
+                pct(c.retrained)
             );
         }
     }
@@ -259,7 +292,7 @@ pub fn write(out: &Path, r: &Results) -> anyhow::Result<()> {
                 let pts = m
                     .stages
                     .iter()
-                    .filter_map(|s| s.grounded.as_ref().and_then(|g| g.psnr).map(|v| (s.stage as f64, v)))
+                    .filter_map(|s| s.grounded().and_then(|g| g.psnr).map(|v| (s.stage as f64, v)))
                     .collect();
                 Series::new(m.method.label(), pts)
             })
@@ -270,7 +303,7 @@ pub fn write(out: &Path, r: &Results) -> anyhow::Result<()> {
         let (mut im, mut gr) = (Vec::new(), Vec::new());
         for m in &generating {
             for s in &m.stages {
-                if let Some(g) = &s.grounded {
+                if let Some(g) = &s.grounded() {
                     cats.push(format!("{} s{}", m.method.label(), s.stage));
                     im.push(g.imagined_success_rate * 100.0);
                     gr.push(g.grounded_success_rate * 100.0);
@@ -288,7 +321,7 @@ pub fn write(out: &Path, r: &Results) -> anyhow::Result<()> {
             let mut series = Vec::new();
             let mut task = None;
             for s in &m.stages {
-                if let Some(xy) = &s.xy {
+                if let Some(xy) = &s.xy() {
                     if series.is_empty() {
                         series.push(Series::new("demonstrated", xy.demonstrated.clone()).dashed());
                     }
@@ -314,7 +347,7 @@ pub fn write(out: &Path, r: &Results) -> anyhow::Result<()> {
         .map(|m| {
             Series::new(
                 m.method.label(),
-                m.stages.iter().filter_map(|s| s.drift.map(|d| (s.stage as f64, d))).collect(),
+                m.stages.iter().filter_map(|s| s.drift().map(|d| (s.stage as f64, d))).collect(),
             )
         })
         .collect();

@@ -12,30 +12,20 @@ use std::time::Instant;
 
 use anyhow::Context;
 use candle_core::{Device, Tensor};
+use regen_core::continual::analyses::{DRIFT, GROUNDED, PRUNE, XY};
 use regen_core::continual::{
-    ContinualConfig, ContinualStrategy, Probe, PruneReport, ReplayRecord, StageContext, Strategy,
-    TrainRecord, action_drift, evaluate_stage, run_stage, task_centroids,
+    Analyses, ContinualConfig, ContinualStrategy, ProbeSet, PruneCheck, ReplayRecord, StageContext, Strategy,
+    TrainRecord, XyPaths, action_drift, evaluate_stage, run_stage,
 };
 use regen_core::data::{Episode, episode_to_bytes};
 use regen_core::eval::EvalReport;
-use regen_core::regen::{GroundedReport, PseudoTrajectory};
+use regen_core::regen::GroundedReport;
 use regen_core::render::Renderer;
 use regen_core::wam::CandleWam;
 use serde::{Deserialize, Serialize};
 
 use super::protocol::Protocol;
-use crate::model_io::{load_model, save_model, write_atomic};
-
-/// An (x, y) end-effector path in metres.
-pub type Path2 = Vec<(f64, f64)>;
-
-/// Imagined vs demonstrated end-effector paths of one previous task.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct XyPaths {
-    pub task: usize,
-    pub imagined: Path2,
-    pub demonstrated: Path2,
-}
+use crate::model_io::{load_model_on, save_model, write_atomic};
 
 /// `done.json`: everything a finished stage measured.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -49,14 +39,34 @@ pub struct StageRecord {
     pub eval: Vec<EvalReport>,
     pub train: Option<TrainRecord>,
     pub replay: Option<ReplayRecord>,
-    pub grounded: Option<GroundedReport>,
-    /// Mean L2 distance of the base tasks' action-feature centroids from the base model's.
-    pub drift: Option<f64>,
-    pub prune: Option<PruneReport>,
-    pub xy: Option<XyPaths>,
+    /// The strategy's analyses (`grounded`, `xy`, `prune`) and the run's (`drift`: mean L2
+    /// distance of the base tasks' action-feature centroids from the base model's).
+    pub analyses: Analyses,
     /// Whether this stage folder holds its own `model.*`.
     pub has_model: bool,
     pub seconds: f64,
+}
+
+impl StageRecord {
+    /// The generated replay's grounding.
+    pub fn grounded(&self) -> Option<GroundedReport> {
+        self.analyses.find(GROUNDED)
+    }
+
+    /// The action drift from the base model.
+    pub fn drift(&self) -> Option<f64> {
+        self.analyses.find(DRIFT)
+    }
+
+    /// PackNet's pruning check.
+    pub fn prune(&self) -> Option<PruneCheck> {
+        self.analyses.find(PRUNE)
+    }
+
+    /// Imagined vs demonstrated paths.
+    pub fn xy(&self) -> Option<XyPaths> {
+        self.analyses.find(XY)
+    }
 }
 
 /// The shared data of a run.
@@ -67,6 +77,8 @@ pub struct Shared<'a> {
     pub demos: &'a [Episode],
     /// The base model's evaluation on the base tasks.
     pub base_eval: &'a EvalReport,
+    /// Where the models run.
+    pub device: &'a Device,
 }
 
 fn stage_dir(out: &Path, method: Strategy, stage: usize) -> PathBuf {
@@ -104,7 +116,7 @@ pub fn run_method(
     let mut records: Vec<StageRecord> = Vec::new();
     let mut state: Option<State> = None;
     let mut renderer: Option<Renderer> = None;
-    let probes = drift_probes(sh);
+    let probes = ProbeSet::from_demos(sh.demos, &config.plan.stages[0]);
     let mut base_centroids = None;
     for stage in 1..=p.config.plan.len() {
         if let Some(r) = read_record(sh.out, method, stage)? {
@@ -119,8 +131,8 @@ pub fn run_method(
             None => load_state(sh, config, method, &records)?,
         };
         if base_centroids.is_none() {
-            let base = load_model(&p.base_model)?;
-            base_centroids = Some(task_centroids(&base, &probes_ref(&probes), p.config.seed)?);
+            let base = load_model_on(&p.base_model, sh.device)?;
+            base_centroids = Some(probes.centroids(&base, p.config.seed)?);
         }
         if renderer.is_none() {
             renderer =
@@ -153,10 +165,7 @@ pub fn run_method(
             eval: Vec::new(),
             train: out.train,
             replay: out.replay,
-            grounded: out.grounded,
-            drift: None,
-            prune: out.prune,
-            xy: xy_paths(sh, &out.trajectories),
+            analyses: out.analyses,
             has_model: out.model_changed,
             seconds: 0.0,
         };
@@ -180,9 +189,9 @@ pub fn run_method(
             }
         }
         let masked = strategy.model_for_stage(&model, 1)?;
-        let centroids =
-            task_centroids(masked.as_ref().unwrap_or(&model), &probes_ref(&probes), p.config.seed)?;
-        rec.drift = Some(action_drift(base_centroids.as_ref().expect("computed above"), &centroids)?);
+        let centroids = probes.centroids(masked.as_ref().unwrap_or(&model), p.config.seed)?;
+        let drift = action_drift(base_centroids.as_ref().expect("computed above"), &centroids)?;
+        rec.analyses.insert(DRIFT, &drift)?;
         rec.seconds = started.elapsed().as_secs_f64();
         write_atomic(&dir.join("done.json"), serde_json::to_string_pretty(&rec)?.as_bytes())?;
         log(&format!(
@@ -210,46 +219,13 @@ fn load_state(
         .find(|r| r.has_model)
         .map(|r| stage_dir(sh.out, method, r.stage))
         .unwrap_or_else(|| p.base_model.clone());
-    let model = load_model(&model_dir)?;
+    let model = load_model_on(&model_dir, sh.device)?;
     let strategy_file =
         records.last().map(|r| stage_dir(sh.out, method, r.stage).join("strategy.safetensors"));
     let tensors = match &strategy_file {
-        Some(f) if f.exists() => Some(candle_core::safetensors::load(f, &Device::Cpu)?),
+        Some(f) if f.exists() => Some(candle_core::safetensors::load(f, sh.device)?),
         _ => None,
     };
     let strategy = method.plugin(config, &model, tensors)?;
     Ok((model, strategy))
-}
-
-/// Probe frames for the drift analysis: every 10th frame of the first 2 demos of each base task.
-struct ProbeSet {
-    tasks: Vec<(usize, String, Vec<regen_core::data::Observation>)>,
-}
-
-fn drift_probes(sh: &Shared<'_>) -> ProbeSet {
-    let p = sh.protocol;
-    let mut tasks = Vec::new();
-    for &t in &p.config.plan.stages[0] {
-        let eps: Vec<&Episode> = sh.demos.iter().filter(|e| e.meta.task == t).take(2).collect();
-        let Some(first) = eps.first() else { continue };
-        let obs = eps.iter().flat_map(|e| e.steps.iter().step_by(10).map(|s| s.obs.clone())).collect();
-        tasks.push((t, first.meta.instruction.clone(), obs));
-    }
-    ProbeSet { tasks }
-}
-
-fn probes_ref(p: &ProbeSet) -> Vec<Probe<'_>> {
-    p.tasks.iter().map(|(t, i, o)| Probe { task: *t, instruction: i, obs: o.clone() }).collect()
-}
-
-/// The first pseudo-trajectory of the first previous task against that task's first demonstration.
-fn xy_paths(sh: &Shared<'_>, trajs: &[PseudoTrajectory]) -> Option<XyPaths> {
-    let tr = trajs.first()?;
-    let demo = sh.demos.iter().find(|e| e.meta.task == tr.task)?;
-    let xy = |p: &[f32; 9]| (f64::from(p[0]), f64::from(p[1]));
-    Some(XyPaths {
-        task: tr.task,
-        imagined: tr.steps.iter().map(|s| xy(&s.obs.proprio)).collect(),
-        demonstrated: demo.steps.iter().map(|s| xy(&s.obs.proprio)).collect(),
-    })
 }

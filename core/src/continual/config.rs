@@ -1,0 +1,327 @@
+//! The protocol of a continual-learning run: every setting a stage depends on, once, and the two
+//! presets (`quick`, `paper`) built from a suite and the base model's own inference settings.
+//!
+//! The `regen continual` command, the `continual_stage` example and the tests all start from
+//! [`ContinualConfig::preset`] and override what they need; nothing else restates a setting.
+
+use std::fmt;
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+use super::ewc::EwcConfig;
+use super::plan::StagePlan;
+use crate::data::Episode;
+use crate::error::{Error, Result};
+use crate::eval::{DEFAULT_MAX_BATCH, EvalConfig};
+use crate::regen::GenerateConfig;
+use crate::suites::{Suite, TRAIN_INITS};
+use crate::wam::augment::AugmentConfig;
+use crate::wam::{CandleWam, LoraConfig, PredictOptions, SampleSet, TrainConfig, WamConfig};
+
+/// A named starting point of the protocol.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preset {
+    /// Minutes on 2 CPU cores: base + 2 stages, 10 demonstrations and 4 trials per task, 2 replays
+    /// per previous task. For trying the pipeline, not for the table.
+    Quick,
+    /// The paper's protocol (`docs/continual.md`): base + every stage, 50 demonstrations and 50
+    /// trials per task, 10 replays per previous task, T_max 200, the calibrated stage recipe.
+    Paper,
+}
+
+impl Preset {
+    /// Both, `quick` first.
+    pub const ALL: [Preset; 2] = [Preset::Quick, Preset::Paper];
+
+    /// The command-line name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Quick => "quick",
+            Preset::Paper => "paper",
+        }
+    }
+}
+
+impl fmt::Display for Preset {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Preset {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Preset> {
+        Preset::ALL
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| Error::InvalidArgument(format!("unknown preset `{s}` (expected quick or paper)")))
+    }
+}
+
+/// The stage recipe: how every method fine-tunes on a stage's data.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FinetuneConfig {
+    /// Optimiser steps per stage.
+    pub iters: usize,
+    /// Mini-batch size.
+    pub batch: usize,
+    /// Peak learning rate of full fine-tuning (10% linear warm-up, cosine decay to the end).
+    pub lr: f64,
+    /// Peak learning rate of the LoRA adapters (Seq-LoRA).
+    pub lora_lr: f64,
+    /// Augmented copies of every frame (random shift + colour jitter; 0: none).
+    pub aug_copies: usize,
+}
+
+/// How replay is drawn into the mini-batches of ER, RAR, ReGen and its variants.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReplayMix {
+    /// Uniform over the union of the new task's samples and the replay's (the paper's
+    /// `D_k ∪ R_k`): the replay's share grows with the number of previous tasks and with the length
+    /// of its episodes.
+    Union,
+    /// This fraction of every mini-batch (rounded to whole samples) from the replay, the rest from
+    /// the new task, whatever the two sets' sizes.
+    Fraction(f64),
+}
+
+impl ReplayMix {
+    /// Replay samples in a batch of `batch` (`replay` and `new` available samples; a side without
+    /// samples gets none).
+    pub fn replay_per_batch(self, batch: usize, new: usize, replay: usize) -> usize {
+        if replay == 0 {
+            return 0;
+        }
+        if new == 0 {
+            return batch;
+        }
+        match self {
+            ReplayMix::Union => (batch as f64 * replay as f64 / (replay + new) as f64).round() as usize,
+            ReplayMix::Fraction(f) => ((batch as f64 * f).round() as usize).min(batch),
+        }
+    }
+}
+
+/// Replay settings shared by the methods that replay.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReplayConfig {
+    /// Replay episodes per previous task (ReGen's N; ER's stored demonstrations and RAR's rollouts
+    /// use the same count).
+    pub per_task: usize,
+    /// How the replay is mixed into the batches.
+    pub mix: ReplayMix,
+    /// RAR keeps only its successful rollouts (a previous task none of whose rollouts succeeds
+    /// contributes nothing).
+    pub rar_success_only: bool,
+}
+
+/// How the models are evaluated after every stage (test split, one seed for every method).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct StageEvalConfig {
+    /// Trials per task.
+    pub trials: usize,
+    /// Environments per model call.
+    pub batch: usize,
+    /// Step budget per trial (`None`: the suite's).
+    pub step_budget: Option<u32>,
+    /// Actions of each predicted chunk executed before re-planning.
+    pub exec_horizon: usize,
+    /// Scale of the initial flow noise.
+    pub temperature: f32,
+    /// Flow-integration steps per prediction.
+    pub flow_steps: usize,
+}
+
+impl StageEvalConfig {
+    /// `trials` per task at the inference settings `model` names (its JSON's `inference` and
+    /// `flow_steps`).
+    pub fn for_model(trials: usize, model: &WamConfig) -> StageEvalConfig {
+        StageEvalConfig {
+            trials,
+            batch: DEFAULT_MAX_BATCH,
+            step_budget: None,
+            exec_horizon: model.inference.exec_horizon,
+            temperature: model.inference.temperature,
+            flow_steps: model.flow_steps,
+        }
+    }
+}
+
+/// PackNet's settings.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PackNetConfig {
+    /// Fraction of a stage's free entries pruned after the stage.
+    pub prune: f64,
+    /// Re-training steps of the kept entries after each pruning.
+    pub retrain: usize,
+    /// Test trials per task of the stage's own tasks before pruning, after it and after
+    /// re-training ([`super::PruneCheck`]; 0: not measured).
+    pub check_trials: usize,
+}
+
+/// Every setting a continual-learning run depends on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ContinualConfig {
+    /// The suite.
+    pub suite: Suite,
+    /// Tasks per stage.
+    pub plan: StagePlan,
+    /// Train-split demonstrations per task (the new task's data, ER's pool, EWC's Fisher data).
+    pub demos_per_task: usize,
+    /// The stage recipe.
+    pub finetune: FinetuneConfig,
+    /// Replay.
+    pub replay: ReplayConfig,
+    /// Evaluation after every stage.
+    pub eval: StageEvalConfig,
+    /// Generation settings of the generative methods (`regen`, `regen-dagger` keep these;
+    /// `regen-chunk` takes [`GenerateConfig::recommended`]'s loop and sampling on top).
+    pub generate: GenerateConfig,
+    /// Online EWC.
+    pub ewc: EwcConfig,
+    /// LoRA adapters.
+    pub lora: LoraConfig,
+    /// PackNet.
+    pub packnet: PackNetConfig,
+    /// Base seed (data order, flow noise, evaluation, generation).
+    pub seed: u64,
+}
+
+/// The stage recipe of the `paper` preset, calibrated on stage 2 with Seq-FT
+/// (`docs/continual.md`, "The stage recipe").
+pub const PAPER_FINETUNE: FinetuneConfig =
+    FinetuneConfig { iters: 800, batch: 32, lr: 3e-4, lora_lr: 1e-3, aug_copies: 2 };
+
+/// The replay fraction of every batch in both presets: half of every batch is replay, so the new
+/// task keeps half of the gradient whatever the number of previous tasks, and ER, RAR and the
+/// generative methods weigh their replay alike although their episodes hold different numbers of
+/// samples (the chunk loop's pseudo-trajectories hold one sample per 16 steps).
+pub const DEFAULT_REPLAY_FRACTION: f64 = 0.5;
+
+impl ContinualConfig {
+    /// The preset for `suite`, evaluated at the inference settings of the base model `base`.
+    pub fn preset(preset: Preset, suite: Suite, base: &WamConfig) -> ContinualConfig {
+        let all = StagePlan::paper(suite).len();
+        let (stages, demos, trials, finetune, per_task, t_max, fisher, (retrain, check)) = match preset {
+            Preset::Quick => (
+                all.min(3),
+                10,
+                4,
+                FinetuneConfig { iters: 60, batch: 16, lr: 3e-4, lora_lr: 1e-3, aug_copies: 0 },
+                2,
+                64,
+                16,
+                (8, 0),
+            ),
+            Preset::Paper => (all, 50, 50, PAPER_FINETUNE, 10, 200, 64, (200, 10)),
+        };
+        let plan = StagePlan::first_stages(suite, stages).unwrap_or_else(|_| StagePlan::paper(suite));
+        ContinualConfig {
+            suite,
+            plan,
+            demos_per_task: demos,
+            finetune,
+            replay: ReplayConfig {
+                per_task,
+                mix: ReplayMix::Fraction(DEFAULT_REPLAY_FRACTION),
+                rar_success_only: false,
+            },
+            eval: StageEvalConfig::for_model(trials, base),
+            generate: GenerateConfig {
+                t_max,
+                predict: PredictOptions { seed: 0, ..PredictOptions::default() },
+                ..GenerateConfig::default()
+            },
+            ewc: EwcConfig { fisher_samples: fisher, ..EwcConfig::default() },
+            lora: LoraConfig::default(),
+            packnet: PackNetConfig { prune: 0.75, retrain, check_trials: check },
+            seed: 0,
+        }
+    }
+
+    /// Checks every setting: positive counts, finite rates, a fraction in [0, 1], a horizon in
+    /// 1..=16, a valid generator.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::InvalidArgument(m));
+        let f = &self.finetune;
+        if f.iters == 0 || f.batch == 0 {
+            return bad("fine-tuning needs positive steps and batch".into());
+        }
+        if !(f.lr.is_finite() && f.lr > 0.0 && f.lora_lr.is_finite() && f.lora_lr > 0.0) {
+            return bad(format!("learning rates must be positive (lr {}, LoRA lr {})", f.lr, f.lora_lr));
+        }
+        if self.replay.per_task == 0 {
+            return bad("replays per previous task must be positive".into());
+        }
+        if let ReplayMix::Fraction(x) = self.replay.mix
+            && !(0.0..=1.0).contains(&x)
+        {
+            return bad(format!("the replay fraction {x} must be in [0, 1]"));
+        }
+        if self.demos_per_task == 0 || self.demos_per_task > TRAIN_INITS {
+            return bad(format!("demonstrations per task must be in 1..={TRAIN_INITS}"));
+        }
+        let e = &self.eval;
+        if e.trials == 0 || e.batch == 0 || e.flow_steps == 0 {
+            return bad("evaluation needs positive trials, batch and flow steps".into());
+        }
+        crate::wam::InferenceDefaults { exec_horizon: e.exec_horizon, temperature: e.temperature }
+            .validate()?;
+        if !(0.0..1.0).contains(&self.packnet.prune) {
+            return bad(format!("the PackNet prune fraction {} must be in [0, 1)", self.packnet.prune));
+        }
+        if self.plan.suite != self.suite {
+            return bad("the plan is of another suite".into());
+        }
+        self.generate.validate()
+    }
+
+    /// The evaluation after stage `stage` of `tasks`: test split, [`Self::eval`]'s settings, one
+    /// seed for all methods and stages.
+    pub fn eval_config(&self, tasks: Vec<usize>, stage: usize) -> EvalConfig {
+        let mut cfg = EvalConfig::new(self.suite, tasks);
+        cfg.trials = self.eval.trials;
+        cfg.max_batch = self.eval.batch;
+        cfg.step_budget = self.eval.step_budget;
+        cfg.exec_horizon = self.eval.exec_horizon;
+        cfg.predict = PredictOptions {
+            steps: self.eval.flow_steps,
+            seed: self.seed,
+            temperature: self.eval.temperature,
+        };
+        cfg.stage = stage as u32;
+        cfg
+    }
+
+    /// Optimiser settings of `steps` steps at peak `lr`: 10% warm-up, and the last weights
+    /// evaluated (stages train a few hundred steps: no EMA).
+    pub fn train_config(&self, steps: usize, lr: f64) -> TrainConfig {
+        TrainConfig {
+            lr,
+            warmup_steps: (steps / 10).max(1),
+            total_steps: steps,
+            ema: None,
+            ..TrainConfig::default()
+        }
+    }
+
+    /// Training samples of `episodes` for stage `stage`, encoded by `model`, augmented with the
+    /// stage's seed.
+    pub fn sample_set(&self, model: &CandleWam, episodes: &[&Episode], stage: usize) -> Result<SampleSet> {
+        let aug = AugmentConfig { copies: self.finetune.aug_copies, ..AugmentConfig::default() };
+        let seed = self.seed ^ (stage as u64).wrapping_mul(0x9E37_79B9);
+        SampleSet::build_augmented(
+            episodes,
+            model.stats(),
+            model.tokenizer(),
+            model.text_encoder(),
+            model.device(),
+            &aug,
+            seed,
+        )
+    }
+}
