@@ -191,10 +191,12 @@ pub struct ContinualConfig {
     pub seed: u64,
 }
 
-/// The stage recipe of the `paper` preset, calibrated on stage 2 with Seq-FT
-/// (`docs/continual.md`, "The stage recipe").
+/// The stage recipe of the `paper` preset. Provisional: the Seq-FT calibration on stage 2
+/// (`docs/continual.md`, "The stage recipe") has measured 1,600 steps at lr 1e-4 (new task 26% at
+/// temperature 0, 68% at temperature 1) and is still running at 3e-4; this is the longer schedule at
+/// the higher rate until the curve says otherwise.
 pub const PAPER_FINETUNE: FinetuneConfig =
-    FinetuneConfig { iters: 800, batch: 32, lr: 3e-4, lora_lr: 1e-3, aug_copies: 2 };
+    FinetuneConfig { iters: 1600, batch: 32, lr: 3e-4, lora_lr: 1e-3, aug_copies: 2 };
 
 /// The replay fraction of every batch in both presets: half of every batch is replay, so the new
 /// task keeps half of the gradient whatever the number of previous tasks, and ER, RAR and the
