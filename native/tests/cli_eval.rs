@@ -75,6 +75,34 @@ fn closed_loop_json_report_and_saved_rollouts() {
 }
 
 #[test]
+fn tasks_temperature_and_flow_steps_default_to_the_models_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let model = tiny_checkpoint(dir.path());
+    let json = dir.path().join("model.json");
+    let mut card: serde_json::Value = serde_json::from_str(&fs::read_to_string(&json).unwrap()).unwrap();
+    card["wam"]["trained_tasks"] = serde_json::json!([2, 4]);
+    card["wam"]["inference"] = serde_json::json!({ "exec_horizon": 4, "temperature": 0.5 });
+    card["wam"]["flow_steps"] = serde_json::json!(3);
+    fs::write(&json, serde_json::to_string(&card).unwrap()).unwrap();
+    let base = ["--json", "eval", "--model", model.to_str().unwrap(), "--suite", "goal", "--trials", "1"];
+    let budget = ["--max-steps", "8"];
+    let report = json_ok(&[&base[..], &budget[..]].concat());
+    let tasks: Vec<u64> =
+        report["tasks"].as_array().unwrap().iter().map(|t| t["task"].as_u64().unwrap()).collect();
+    assert_eq!(tasks, vec![2, 4], "the tasks the model was trained on: {report}");
+    assert_eq!(report["predict"]["temperature"], 0.5);
+    assert_eq!(report["predict"]["steps"], 3);
+    // Flags override the model's settings.
+    let flags = ["--tasks", "1", "--temperature", "1", "--steps", "2"];
+    let report = json_ok(&[&base[..], &budget[..], &flags[..]].concat());
+    assert_eq!(report["tasks"][0]["task"], 1);
+    assert_eq!(
+        (report["predict"]["temperature"].as_f64(), report["predict"]["steps"].as_u64()),
+        (Some(1.0), Some(2))
+    );
+}
+
+#[test]
 fn imagine_on_recorded_demos() {
     let dir = tempfile::tempdir().unwrap();
     let model = tiny_checkpoint(dir.path());
