@@ -191,20 +191,13 @@ pub struct ContinualConfig {
     pub seed: u64,
 }
 
-/// The stage recipe of the `paper` preset: 1,600 steps x 32 at peak lr 3e-4. Calibrated with Seq-FT
-/// on goal stage 2 (`docs/continual.md`, "The stage recipe"): task 6 reaches 80% at temperature 0.5
-/// and 90% at 1 (50 trials); 1,600 x 32 at the paper's 1e-4 reached 56% / 68%, 1,200 x 32 at 3e-4
-/// 58% at temperature 0.
+/// The stage recipe of the `paper` preset: 1,200 steps x 32 at peak lr 6e-4. Calibrated with Seq-FT
+/// on goal stage 2 at the base model's own evaluation settings (temperature 0; `docs/continual.md`,
+/// "The stage recipe"): task 6 reaches 82% (50 trials; 86% at temperature 0.5). The paper's 1e-4
+/// reached 26% in 1,600 steps, 3e-4 58% in 1,200 and 68% in 1,600, 1e-3 70% in 800: a task learnt
+/// in one short stage is only reliable at temperature 0 once it is learnt fast enough.
 pub const PAPER_FINETUNE: FinetuneConfig =
-    FinetuneConfig { iters: 1600, batch: 32, lr: 3e-4, lora_lr: 1e-3, aug_copies: 2 };
-
-/// The evaluation temperature of the `paper` preset (every stage, every method, the base stage
-/// included). A task learnt in one stage is unreliable at temperature 0 (goal task 6 after the
-/// recipe: 68% at 0, 80% at 0.5, 90% at 1; with 1,200 steps 58% at 0), while the base tasks lose
-/// little at 0.5 (goal base: 88% at 0 on the model card, 82.5% at 0.5, 67.5% at 1): 0.5 keeps both
-/// near their best. The quick preset and `--temperature` aside, the base model's own temperature
-/// is used only where a preset does not set one.
-pub const PAPER_EVAL_TEMPERATURE: f32 = 0.5;
+    FinetuneConfig { iters: 1200, batch: 32, lr: 6e-4, lora_lr: 1e-3, aug_copies: 2 };
 
 /// The replay fraction of every batch in both presets: half of every batch is replay, so the new
 /// task keeps half of the gradient whatever the number of previous tasks, and ER, RAR and the
@@ -213,9 +206,7 @@ pub const PAPER_EVAL_TEMPERATURE: f32 = 0.5;
 pub const DEFAULT_REPLAY_FRACTION: f64 = 0.5;
 
 impl ContinualConfig {
-    /// The preset for `suite`, evaluated at the inference settings of the base model `base` (its
-    /// execution horizon and flow steps; its temperature in `quick`, [`PAPER_EVAL_TEMPERATURE`] in
-    /// `paper`).
+    /// The preset for `suite`, evaluated at the inference settings of the base model `base`.
     pub fn preset(preset: Preset, suite: Suite, base: &WamConfig) -> ContinualConfig {
         let all = StagePlan::paper(suite).len();
         let (stages, demos, trials, finetune, per_task, t_max, fisher, (retrain, check)) = match preset {
@@ -223,7 +214,7 @@ impl ContinualConfig {
                 all.min(3),
                 10,
                 4,
-                FinetuneConfig { iters: 60, batch: 16, lr: 3e-4, lora_lr: 1e-3, aug_copies: 0 },
+                FinetuneConfig { iters: 120, batch: 16, lr: 1e-3, lora_lr: 1e-3, aug_copies: 0 },
                 2,
                 64,
                 16,
@@ -242,13 +233,7 @@ impl ContinualConfig {
                 mix: ReplayMix::Fraction(DEFAULT_REPLAY_FRACTION),
                 rar_success_only: false,
             },
-            eval: match preset {
-                Preset::Quick => StageEvalConfig::for_model(trials, base),
-                Preset::Paper => StageEvalConfig {
-                    temperature: PAPER_EVAL_TEMPERATURE,
-                    ..StageEvalConfig::for_model(trials, base)
-                },
-            },
+            eval: StageEvalConfig::for_model(trials, base),
             generate: GenerateConfig {
                 t_max,
                 predict: PredictOptions { seed: 0, ..PredictOptions::default() },

@@ -229,11 +229,9 @@ fn presets_own_every_setting_and_take_the_models_inference_settings() {
     for preset in Preset::ALL {
         let c = ContinualConfig::preset(preset, Suite::Object, &card);
         c.validate().unwrap();
-        // The calibrated paper preset fixes its temperature; the rest comes from the model.
-        let t = if preset == Preset::Paper { config::PAPER_EVAL_TEMPERATURE } else { 0.25 };
-        assert_eq!((c.eval.exec_horizon, c.eval.temperature, c.eval.flow_steps), (4, t, 7), "{preset}");
+        assert_eq!((c.eval.exec_horizon, c.eval.temperature, c.eval.flow_steps), (4, 0.25, 7), "{preset}");
         let e = c.eval_config(vec![6], 2);
-        assert_eq!((e.exec_horizon, e.predict.temperature, e.predict.steps, e.stage), (4, t, 7, 2));
+        assert_eq!((e.exec_horizon, e.predict.temperature, e.predict.steps, e.stage), (4, 0.25, 7, 2));
         assert_eq!(c.replay.mix, ReplayMix::Fraction(config::DEFAULT_REPLAY_FRACTION));
         assert_eq!(preset.name().parse::<Preset>().unwrap(), preset);
     }
