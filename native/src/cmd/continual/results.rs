@@ -247,17 +247,20 @@ pub fn markdown(r: &Results) -> String {
         .flat_map(|m| m.stages.iter().filter_map(|s| s.prune().map(|c| (s.stage, c))))
         .collect();
     if !checks.is_empty() {
-        md += "\n## PackNet pruning\n\nEach stage's own tasks before pruning, with the kept entries alone, and after re-training them (percent).\n\n| Stage | Free entries | Kept | Trials per task | Before | Pruned | Re-trained |\n|---|---|---|---|---|---|---|\n";
+        md += "\n## PackNet pruning\n\nEach stage's own tasks before pruning, with the kept entries alone, and after re-training them (percent), and the loss on a fixed batch of the stage's own samples at the same three points.\n\n| Stage | Free entries | Kept | Trials per task | Before | Pruned | Re-trained | Loss before / pruned / re-trained |\n|---|---|---|---|---|---|---|---|\n";
         let pct = |v: Option<f64>| v.map_or("—".into(), |x| format!("{:.1}", x * 100.0));
         for (stage, c) in checks {
             md += &format!(
-                "| {stage} | {} | {} | {} | {} | {} | {} |\n",
+                "| {stage} | {} | {} | {} | {} | {} | {} | {:.4} / {:.4} / {:.4} |\n",
                 c.report.free_before,
                 c.report.kept,
                 c.trials,
                 pct(c.before),
                 pct(c.pruned),
-                pct(c.retrained)
+                pct(c.retrained),
+                c.loss[0],
+                c.loss[1],
+                c.loss[2]
             );
         }
     }
