@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use candle_core::Tensor;
 
 use super::super::analyses::{Analyses, PRUNE};
-use super::super::context::{StageContext, TrainRecord};
+use super::super::context::{StageContext, StageData, TrainRecord};
 use super::super::plan::StagePlan;
 use super::super::plugin::{BaseOutcome, ContinualStrategy};
 use super::super::{PackNet, PruneCheck, Strategy};
@@ -33,11 +33,12 @@ impl PackNetMethod {
         &self.net
     }
 
-    /// Re-trains the entries stage `ctx.stage` kept on the stage's own demonstrations
+    /// Re-trains the entries stage `ctx.stage` kept on `data`, the stage's own demonstrations
     /// (`packnet.retrain` steps; none with 0).
     fn retrain(
         &self,
         model: CandleWam,
+        data: &StageData,
         ctx: &mut StageContext<'_>,
     ) -> Result<(CandleWam, Option<TrainRecord>)> {
         let owner = (ctx.stage - 1) as u8;
@@ -45,13 +46,10 @@ impl PackNetMethod {
         if c.packnet.retrain == 0 {
             return Ok((model, None));
         }
-        let tasks = ctx.introduced().to_vec();
-        let own = ctx.demos_of(&tasks);
-        let data = ctx.stage_data(&model, &own, &[])?;
         let hook = self.net.retrain_hook(&model, owner)?;
         let mut trainer = Trainer::new(model, c.train_config(c.packnet.retrain, c.finetune.lr))?;
         trainer.set_hook(Box::new(hook));
-        let rec = ctx.train(&mut trainer, &data, c.packnet.retrain)?;
+        let rec = ctx.train(&mut trainer, data, c.packnet.retrain)?;
         Ok((trainer.into_model(), Some(rec)))
     }
 
@@ -88,9 +86,11 @@ impl PackNetMethod {
         ctx: &mut StageContext<'_>,
     ) -> Result<(CandleWam, Option<TrainRecord>, Analyses)> {
         let stage = ctx.stage;
+        // The stage's own samples, encoded once (by the frozen tokenizer and text encoder, which
+        // pruning does not touch) for the loss probe and the re-training.
+        let data = ctx.stage_data(&model, &ctx.demos_of(ctx.introduced()), &[])?;
         let probe = {
-            let own = ctx.demos_of(ctx.introduced());
-            let set = ctx.config.sample_set(&model, &own, stage)?;
+            let set = &data.set;
             let n = set.len().min(LOSS_PROBE);
             let step = (set.len() / n.max(1)).max(1);
             set.batch(&(0..n).map(|i| i * step).collect::<Vec<_>>(), ctx.config.seed ^ 0x504B_4E54)?
@@ -100,7 +100,7 @@ impl PackNetMethod {
         let report = self.net.prune_stage(&model, (stage - 1) as u8)?;
         let pruned = self.own_success(&model, true, ctx)?;
         let l1 = self.own_loss(&model, true, &probe, stage)?;
-        let (model, train) = self.retrain(model, ctx)?;
+        let (model, train) = self.retrain(model, &data, ctx)?;
         let retrained = self.own_success(&model, true, ctx)?;
         let l2 = self.own_loss(&model, true, &probe, stage)?;
         let check = PruneCheck {
