@@ -49,13 +49,8 @@ for f in "$TWIN" models/object_base.json models/object_base.safetensors; do
 done
 
 # --- 1. torch venv ---
-VENV=${REGEN_TORCH_VENV:-target/torch-venv}
-PY=$VENV/bin/python
-if ! "$PY" -c 'import torch, numpy, safetensors' 2>/dev/null; then
-    echo "bench_vs_torch: installing torch into $VENV" >&2
-    [ -x "$PY" ] || python3 -m venv "$VENV" || die "cannot create the venv $VENV"
-    "$PY" -m pip install torch numpy safetensors >&2 || die "pip install torch numpy safetensors failed"
-fi
+. native/scripts/torch_venv.sh
+torch_venv bench_vs_torch 'import torch, numpy, safetensors' torch numpy safetensors
 
 # --- 2. build, parity ---
 cargo build --release -p regen-native >&2 || die "cargo build --release -p regen-native failed"

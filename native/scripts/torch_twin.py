@@ -22,7 +22,12 @@ Subcommands:
                         [--warmup 3] [--threads 1] [--steps 5] [--compile]
         Samples/s of a training step or of a prediction, the work of `regen bench train|infer`.
 
-Both print one JSON object as the last line of stdout. A missing file is a one-line error (exit 2).
+    torch_twin.py export-onnx --dump DIR --out FILE.onnx [--steps 5] [--opset 17]
+        The prediction of `regen_core::wam::FixedPrediction` (tokenizer encode, `steps` Euler steps,
+        decode) on the dump's inputs as one ONNX graph, for onnxruntime-web
+        (`web/tests/bench_vs_ort.sh`); reports the twin's and onnxruntime's differences.
+
+All print one JSON object as the last line of stdout. A missing file is a one-line error (exit 2).
 """
 
 import argparse
@@ -403,15 +408,11 @@ def max_abs(a, b):
     return (a - b).abs().max().item()
 
 
-def parity(args):
-    dump = Path(args.dump)
+def load_dump(dump):
+    """The config, the transformer and the tokenizer of `regen bench parity`'s `model.*` in `dump`,
+    and the number of transformer tensors in the file."""
     cfg = load_config(dump / "model.json")
     weights = load_file(need_file(dump / "model.safetensors"))
-    inputs = load_file(need_file(dump / "inputs.safetensors"))
-    expected = load_file(need_file(dump / "expected.safetensors"))
-    torch.manual_seed(0)
-    torch.use_deterministic_algorithms(True)
-
     split = {"dit": {}, "tokenizer": {}}
     for name, tensor in weights.items():
         prefix, _, rest = name.partition(".")
@@ -425,6 +426,16 @@ def parity(args):
         except RuntimeError as e:
             die(f"{what} tensors do not match the twin: {' '.join(str(e).split())}")
     tokenizer.requires_grad_(False)
+    return cfg, dit, tokenizer, sum(t.numel() for t in split["dit"].values())
+
+
+def parity(args):
+    dump = Path(args.dump)
+    torch.manual_seed(0)
+    torch.use_deterministic_algorithms(True)
+    cfg, dit, tokenizer, dump_params = load_dump(dump)
+    inputs = load_file(need_file(dump / "inputs.safetensors"))
+    expected = load_file(need_file(dump / "expected.safetensors"))
     lay = dit.layout
 
     results, ok = {}, True
@@ -438,7 +449,6 @@ def parity(args):
         results[name] = value
 
     twin_params = sum(p.numel() for p in dit.parameters())
-    dump_params = sum(t.numel() for t in split["dit"].values())
     same = twin_params == dump_params
     ok = ok and same
     print(f"{'parameters':<24} twin {twin_params}, dump {dump_params} {'PASS' if same else 'FAIL'}")
@@ -595,6 +605,67 @@ def predict_step(cfg, dit, tokenizer, compile_, b, text, proprio, steps):
 
 
 # ----------------------------------------------------------------------------------------------
+# export-onnx
+
+
+class FixedPrediction(nn.Module):
+    """`regen_core::wam::FixedPrediction::run` as one graph: images `[2B, 3, R, R]` in [0, 1],
+    normalised proprio, text features and noise to the flat sample `[B, F]` after `steps` Euler steps
+    and the decoded future frames `[2B, 3, R, R]`."""
+
+    def __init__(self, cfg, dit, tokenizer, steps):
+        super().__init__()
+        self.dit, self.tokenizer, self.steps = dit, tokenizer, steps
+        self.scale = residual_scale(cfg)
+
+    def forward(self, images, proprio, text, noise):
+        lay = self.dit.layout
+        cond = (condition_tokens(lay, self.tokenizer.encode(images)), proprio, text)
+        x = integrate(self.dit, cond, noise, self.steps)
+        return x, decode_sample(self.tokenizer.decode, lay, x, cond[0], self.scale)
+
+
+def export_onnx(args):
+    """Writes the ONNX graph of the dump's prediction (batch and shapes of the dumped inputs), checks
+    the twin against the dumped Rust outputs and, when onnxruntime is installed, the graph against
+    the twin."""
+    dump = Path(args.dump)
+    cfg, dit, tokenizer, _ = load_dump(dump)
+    inputs = load_file(need_file(dump / "inputs.safetensors"))
+    expected = load_file(need_file(dump / "expected.safetensors"))
+    model = FixedPrediction(cfg, dit, tokenizer, args.steps).eval()
+    feed = {k: inputs[v].float().contiguous() for k, v in
+            [("images", "images"), ("proprio", "pred_proprio"), ("text", "pred_text"), ("noise", "noise")]}
+    with torch.inference_mode():
+        sample, frames = model(*feed.values())
+    out = {
+        "onnx": str(args.out),
+        "batch": feed["noise"].shape[0],
+        "flow_steps": args.steps,
+        "twin_vs_regen_sample": max_abs(sample, expected["sample"]),
+        "twin_vs_regen_frames": max_abs(frames, expected["frames"]),
+    }
+    tmp = Path(f"{args.out}.tmp")
+    with torch.no_grad():
+        torch.onnx.export(model, tuple(feed.values()), str(tmp), input_names=list(feed),
+                          output_names=["sample", "frames"], opset_version=args.opset, dynamo=False)
+    tmp.replace(args.out)
+    out["onnx_bytes"] = Path(args.out).stat().st_size
+    try:
+        import onnxruntime as ort
+    except ImportError:
+        out["onnxruntime"] = None
+    else:
+        session = ort.InferenceSession(str(args.out), providers=["CPUExecutionProvider"])
+        got = session.run(None, {k: v.numpy() for k, v in feed.items()})
+        out["onnxruntime"] = ort.__version__
+        out["ort_vs_twin_sample"] = float(abs(got[0] - sample.numpy()).max())
+        out["ort_vs_twin_frames"] = float(abs(got[1] - frames.numpy()).max())
+    print(json.dumps(out))
+    return 0
+
+
+# ----------------------------------------------------------------------------------------------
 
 
 def positive(text):
@@ -619,8 +690,13 @@ def main():
     p.add_argument("--threads", type=positive, default=1)
     p.add_argument("--steps", type=positive, default=5, help="Euler steps of a prediction")
     p.add_argument("--compile", action="store_true", help="wrap the modules with torch.compile")
+    p = sub.add_parser("export-onnx", help="ONNX graph of the prediction on `regen bench parity`'s inputs")
+    p.add_argument("--dump", required=True, help="folder written by `regen bench parity`")
+    p.add_argument("--out", required=True, help="the .onnx file to write")
+    p.add_argument("--steps", type=positive, default=5, help="Euler steps of the prediction")
+    p.add_argument("--opset", type=positive, default=17)
     args = ap.parse_args()
-    return parity(args) if args.cmd == "parity" else bench(args)
+    return {"parity": parity, "bench": bench, "export-onnx": export_onnx}[args.cmd](args)
 
 
 if __name__ == "__main__":

@@ -23,6 +23,8 @@
 //! assert_eq!(c["models"][0]["trained"], serde_json::json!([0, 1, 2, 3, 4, 5, 6]));
 //! ```
 
+#[cfg(target_arch = "wasm32")]
+mod peer;
 pub mod session;
 #[cfg(target_arch = "wasm32")]
 mod wasm;

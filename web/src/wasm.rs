@@ -27,7 +27,7 @@ fn install_panic_hook() {
     });
 }
 
-fn js(e: impl std::fmt::Display) -> JsError {
+pub(crate) fn js(e: impl std::fmt::Display) -> JsError {
     JsError::new(&e.to_string())
 }
 

@@ -9,6 +9,7 @@ pub mod checkpoint;
 pub(crate) mod config;
 pub(crate) mod dit;
 pub(crate) mod ema;
+pub(crate) mod fixed;
 pub(crate) mod fused;
 #[cfg(feature = "native")]
 pub mod load;
@@ -32,6 +33,7 @@ pub use checkpoint::CheckpointConfig;
 pub use config::{FutureTarget, InferenceDefaults, LossWeights, TimeSampling, TrainConfig, WamConfig};
 pub use dit::Condition;
 pub use ema::{Ema, EmaConfig};
+pub use fixed::{FixedOutput, FixedPrediction};
 pub use fused::wasm_simd_gemm;
 #[cfg(feature = "native")]
 pub use load::{RUN_MODEL, load_config, model_files};

@@ -274,14 +274,31 @@ impl CandleWam {
     fn condition(&self, obs: &[Observation], instructions: &[&str]) -> Result<Condition> {
         let b = obs.len();
         let images: Vec<_> = obs.iter().flat_map(|o| [o.agentview.clone(), o.wrist.clone()]).collect();
-        let z = self.tokenizer.encode(&images_to_tensor(&images, &self.device)?)?;
-        let (_, c, l, _) = z.dims4()?;
         let proprio: Vec<f32> = obs.iter().flat_map(|o| self.stats.normalize_proprio(&o.proprio)).collect();
-        Ok(Condition {
-            latents: self.tokens(&z.reshape((b, 2, c, l, l))?)?,
-            proprio: Tensor::from_vec(proprio, (b, PROPRIO_DIM), &self.device)?,
-            text: self.text.encode_batch(instructions, &self.device)?,
-        })
+        self.condition_of_tensors(
+            &images_to_tensor(&images, &self.device)?,
+            Tensor::from_vec(proprio, (b, PROPRIO_DIM), &self.device)?,
+            self.text.encode_batch(instructions, &self.device)?,
+        )
+    }
+
+    /// The transformer's condition from tensors: `images` `[2B, 3, R, R]` in [0, 1] (agentview,
+    /// wrist per row) are encoded by the tokenizer; `proprio` `[B, 9]` is already normalised and
+    /// `text` `[B, text_dim]` holds the frozen instruction features.
+    pub fn condition_of_tensors(&self, images: &Tensor, proprio: Tensor, text: Tensor) -> Result<Condition> {
+        let b = proprio.dims2()?.0;
+        let r = self.config.resolution();
+        if images.dims() != [2 * b, 3, r, r] || text.dims2()?.0 != b {
+            return Err(Error::InvalidArgument(format!(
+                "condition tensors: images {:?}, text {:?} for {b} proprio rows (want images [{}, 3, {r}, {r}])",
+                images.dims(),
+                text.dims(),
+                2 * b
+            )));
+        }
+        let z = self.tokenizer.encode(images)?;
+        let (_, c, l, _) = z.dims4()?;
+        Ok(Condition { latents: self.tokens(&z.reshape((b, 2, c, l, l))?)?, proprio, text })
     }
 
     /// Number of trainable parameters.

@@ -10,6 +10,10 @@
 //! * `expected.safetensors`: the `loss`, its gradient `grad.<name>` for every transformer variable,
 //!   the tokenizer's `latents` of `images`, the `sample` after `steps` Euler steps from `noise` on
 //!   the encoded condition, and its decoded `frames`.
+//!
+//! With `--time N` it then times N runs of that prediction on the dumped inputs
+//! ([`FixedPrediction`], after one untimed run): the native figure `web/tests/bench_vs_ort.sh`
+//! sets beside the browser's.
 
 use std::path::PathBuf;
 
@@ -19,9 +23,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use regen_core::data::{Episode, Observation};
 use regen_core::rng::gaussian;
-use regen_core::wam::Condition;
-use regen_core::wam::FlowBatch;
 use regen_core::wam::tokenizer::images_to_tensor;
+use regen_core::wam::{Condition, FixedPrediction, FlowBatch};
+use serde::Serialize;
 
 use crate::args::parse_positive;
 use crate::model_io::{load_model, save_model, write_atomic};
@@ -45,6 +49,21 @@ pub struct ParityArgs {
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
+    /// Also time this many runs of the dumped prediction (0: none).
+    #[arg(long, default_value_t = 0)]
+    time: usize,
+}
+
+/// What `bench parity --time N --json` prints.
+#[derive(Debug, Serialize)]
+struct FixedTiming {
+    what: &'static str,
+    batch: usize,
+    flow_steps: usize,
+    iters: usize,
+    ms_per_iter: f64,
+    predictions_per_s: f64,
+    threads: usize,
 }
 
 fn save(path: PathBuf, tensors: Vec<(String, Tensor)>) -> anyhow::Result<()> {
@@ -116,5 +135,35 @@ pub fn run(a: ParityArgs, ui: &Ui) -> anyhow::Result<()> {
             a.out.display()
         ),
     );
+    if a.time > 0 {
+        time_fixed(&model, &a, ui)?;
+    }
     Ok(())
+}
+
+/// Times `a.time` runs of the prediction on the inputs just written, read back from the file.
+fn time_fixed(model: &regen_core::wam::CandleWam, a: &ParityArgs, ui: &Ui) -> anyhow::Result<()> {
+    let bytes = std::fs::read(a.out.join("inputs.safetensors"))?;
+    let fixed = FixedPrediction::from_safetensors(&bytes, a.flow_steps, model.device())?;
+    fixed.run(model)?;
+    let t = std::time::Instant::now();
+    for _ in 0..a.time {
+        fixed.run(model)?;
+    }
+    let dt = t.elapsed().as_secs_f64();
+    let timing = FixedTiming {
+        what: "fixed prediction",
+        batch: fixed.batch(),
+        flow_steps: a.flow_steps,
+        iters: a.time,
+        ms_per_iter: dt * 1e3 / a.time as f64,
+        predictions_per_s: a.time as f64 / dt,
+        threads: rayon::current_num_threads(),
+    };
+    ui.result(&timing, || {
+        println!(
+            "fixed prediction, batch {}, {} flow steps: {:.2} ms/iter ({} threads)",
+            timing.batch, timing.flow_steps, timing.ms_per_iter, timing.threads
+        )
+    })
 }
