@@ -80,6 +80,20 @@ impl Demo {
         regen_core::wam::wasm_simd_gemm()
     }
 
+    /// Which of `web/build.sh`'s two modules this is: `"relaxed-simd"` (fused products with
+    /// relaxed-SIMD FMAs, [`regen_core::wam::wasm_relaxed_simd`]) or `"simd128"` (the fallback for
+    /// engines without relaxed SIMD); `"scalar"` for a build without simd128.
+    pub fn wasm_module() -> String {
+        let name = if regen_core::wam::wasm_relaxed_simd() {
+            "relaxed-simd"
+        } else if cfg!(target_feature = "simd128") {
+            "simd128"
+        } else {
+            "scalar"
+        };
+        name.into()
+    }
+
     /// Loads a model from its two files' bytes (`regen train`'s `.safetensors` and `.json`); the
     /// JSON answer is `{"res": 64, "params": ...}`.
     pub fn load_model(&self, safetensors: &[u8], config_json: &str) -> Result<String, JsError> {

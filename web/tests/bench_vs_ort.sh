@@ -11,13 +11,16 @@
 #    (`torch_twin.py export-onnx`, checked against the dump and under onnxruntime).
 # 4. web/build.sh builds the wasm module; onnxruntime-web (npm, pinned ORT_WEB_VERSION) is
 #    installed under target/bench-ort; web/tests/peer/ is the page.
-# 5. In headless Chromium both run the prediction (ORT: wasm backend, SIMD, one thread), outputs are
-#    compared (flat sample within 1e-3, else exit 1), then timed in interleaved rounds.
+# 5. In headless Chromium both of ReGen's modules (pkg-relaxed/, which the demo loads where relaxed
+#    SIMD validates, and the simd128 fallback pkg/) and ORT (wasm backend, SIMD, one thread) run the
+#    prediction; outputs are compared (flat sample within 1e-3, else exit 1), then timed in
+#    interleaved rounds, all wasm compiled by the optimising tier up front.
 #
 # Speeds are imagined steps/s of the page's generator: predictions/s x batch (1) x the steps one
 # prediction stands for (the chunk loop's H). The last line of stdout is
 #   {"regen":S,"ort":S,"ratio":R,"native_1t":S}
-# with ratio = regen / ort; the line before it holds the details (agreement, per-round rates).
+# with ratio = regen / ort (regen: the relaxed-SIMD module); the line before it holds the details
+# (the simd128 module's speed, agreement, per-round rates).
 set -euo pipefail
 
 die() { echo "bench_vs_ort: error: $*" >&2; exit 1; }
@@ -30,7 +33,7 @@ while [ $# -gt 0 ]; do
         --iters) ITERS=${2:?--iters needs a value}; shift ;;
         --rounds) ROUNDS=${2:?--rounds needs a value}; shift ;;
         --native-iters) NATIVE_ITERS=${2:?--native-iters needs a value}; shift ;;
-        -h|--help) sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+        -h|--help) sed -n '2,24p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
         *) die "unknown argument $1 (expected --model M, --iters N, --rounds N, --native-iters N)" ;;
     esac
     shift
@@ -61,7 +64,7 @@ cat "$WORK/export.json" >&2
 
 # --- 4. wasm module, onnxruntime-web, page ---
 web/build.sh >&2 || die "web/build.sh failed"
-cp -r web/dist/pkg "$SITE/pkg"
+cp -r web/dist/pkg web/dist/pkg-relaxed "$SITE/"
 cp web/tests/peer/* "$SITE/"
 if [ ! -f "$WORK/npm/node_modules/onnxruntime-web/package.json" ] ||
     ! grep -q "\"version\": \"$ORT_WEB_VERSION\"" "$WORK/npm/node_modules/onnxruntime-web/package.json"; then
@@ -99,17 +102,26 @@ native, export, browser = (last_json(work / f) for f in ("native.json", "export.
 if "error" in browser:
     sys.exit(f"bench_vs_ort: error: the page failed: {browser['error']}")
 per = browser["stepsPerPrediction"] * browser["batch"]
+mods = browser["modules"]
+# `regen` is the module the demo loads in this Chromium (relaxed SIMD validates here); the
+# simd128 fallback's figure is in the details line.
 out = {
-    "regen": browser["regenPredictionsPerS"] * per,
-    "ort": browser["ortPredictionsPerS"] * per,
+    "regen": mods["pkg-relaxed"]["predictionsPerS"] * per,
+    "ort": browser["ort"]["predictionsPerS"] * per,
     "native_1t": native["predictions_per_s"] * per,
 }
 out["ratio"] = out["regen"] / out["ort"]
-details = {"steps_per_prediction": per, "native": native, "export": export, "browser": browser,
-           "regen_vs_native_1t": out["regen"] / out["native_1t"]}
+details = {
+    "steps_per_prediction": per,
+    "regen_simd128": mods["pkg"]["predictionsPerS"] * per,
+    "ratio_simd128": mods["pkg"]["predictionsPerS"] * per / out["ort"],
+    "regen_vs_native_1t": out["regen"] / out["native_1t"],
+    "native": native, "export": export, "browser": browser,
+}
 print(json.dumps(details))
 tol = 1e-3
-if browser["sample_regen_vs_ort"] > tol:
-    sys.exit(f"bench_vs_ort: error: regen and onnxruntime-web disagree by {browser['sample_regen_vs_ort']:.3g} (> {tol:g})")
+for name, m in mods.items():
+    if m["sample_vs_ort"] > tol:
+        sys.exit(f"bench_vs_ort: error: {name} and onnxruntime-web disagree by {m['sample_vs_ort']:.3g} (> {tol:g})")
 print(json.dumps({k: round(out[k], 3) for k in ("regen", "ort", "ratio", "native_1t")}))
 PY

@@ -22,6 +22,7 @@ const ARGS = ['--no-sandbox', '--disable-background-networking', '--disable-comp
 const RUN = { suite: 'object', model: 'object_base', task: '0', seed: 'regen', init: '0', tmax: '48' };
 
 let server; let base; let browser;
+let firstBlock = null; // the first test's first block of actions (relaxed-SIMD module, WebGL2)
 
 before(async () => {
   assert.ok(existsSync(join(DIST, 'index.html')), 'web/dist is missing: run web/build.sh first');
@@ -71,6 +72,7 @@ test('WebGL2 through SwiftShader: imagine, ground, download, regenerate natively
     firstBlockSeconds: demo.firstBlockSeconds, seedSeconds: demo.seedSeconds, pageSeconds: seconds,
     grounded: { success: demo.grounded.success, psnr: demo.grounded.psnr, sameScene: demo.grounded.sameScene } })}`);
   assert.match(demo.backend, /^WebGL2/);
+  assert.equal(demo.wasm, 'relaxed-simd', 'Chromium validates relaxed SIMD, so the page loads pkg-relaxed/');
   checkRun(demo);
 
   // Both panels, drawn (several hundred distinct colours; a blank or one-colour canvas has few).
@@ -110,14 +112,26 @@ test('WebGL2 through SwiftShader: imagine, ground, download, regenerate natively
   }
   console.log(`first block of actions: native vs browser max |diff| = ${worst.toExponential(2)}`);
   assert.ok(worst <= 1e-3, `first block of actions differs by ${worst}`);
+  firstBlock = demo.firstActions;
   await page.close();
 });
 
-test('WebGPU is tried, and the page reports the backend it used', async () => {
-  const [page, demo] = await runPage(RUN);
-  console.log(`default: backend ${demo.backend}, ${demo.imaginedStepsPerS.toFixed(2)} imagined steps/s`);
+test('WebGPU is tried on the simd128 fallback module, and the page reports what it used', async () => {
+  const [page, demo] = await runPage({ ...RUN, wasm: 'simd128' });
+  console.log(`default backend, wasm=simd128: backend ${demo.backend}, module ${demo.wasm}, ${demo.imaginedStepsPerS.toFixed(2)} imagined steps/s`);
   assert.match(demo.backend, /^(WebGPU|WebGL2)/);
+  assert.equal(demo.wasm, 'simd128', '?wasm=simd128 loads the fallback module');
   checkRun(demo);
+  // The fallback imagines the same first block as the relaxed module did (same seed and noise;
+  // only the rounding of the multiply-adds and the renderer of the seed frames differ).
+  if (firstBlock) {
+    let worst = 0;
+    for (let t = 0; t < H; t++) {
+      for (let k = 0; k < 7; k++) worst = Math.max(worst, Math.abs(demo.firstActions[t][k] - firstBlock[t][k]));
+    }
+    console.log(`first block of actions: simd128 vs relaxed-simd module max |diff| = ${worst.toExponential(2)}`);
+    assert.ok(worst <= 1e-3, `the fallback's first block differs by ${worst}`);
+  }
   await page.close();
 });
 

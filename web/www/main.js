@@ -6,7 +6,7 @@ const params = new URLSearchParams(location.search);
 const H = 16;
 
 const demo = {
-  state: 'loading', error: null, backend: null, simd: null, steps: 0, values: [], stop: null,
+  state: 'loading', error: null, backend: null, simd: null, wasm: null, steps: 0, values: [], stop: null,
   grounded: null, imaginedStepsPerS: null, firstBlockSeconds: null, firstBlockSinceLoad: null,
   firstActions: null, seedSeconds: null, groundedStepsPerS: null,
 };
@@ -40,6 +40,7 @@ function statusLine(extra = '') {
   const parts = [`state: ${demo.state}`];
   if (demo.backend) parts.push(`backend: ${demo.backend}`);
   if (demo.simd !== null) parts.push(`SIMD: ${demo.simd ? 'on' : 'off'}`);
+  if (demo.wasm) parts.push(`wasm: ${demo.wasm}`);
   if (demo.imaginedStepsPerS) parts.push(`imagined ${demo.imaginedStepsPerS.toFixed(2)} steps/s`);
   if (demo.groundedStepsPerS) parts.push(`grounded ${demo.groundedStepsPerS.toFixed(0)} steps/s`);
   if (demo.error) parts.push(`error: ${demo.error}`);
@@ -211,7 +212,7 @@ worker.onmessage = (e) => {
   switch (msg.type) {
     case 'catalog': index = msg.catalog; setupPickers(); break;
     case 'ready':
-      demo.backend = msg.backend; demo.simd = msg.simd;
+      demo.backend = msg.backend; demo.simd = msg.simd; demo.wasm = msg.wasm;
       setState('ready');
       if (params.get('autorun') === '1') start();
       break;
@@ -322,7 +323,8 @@ async function main() {
     if (!res.ok) throw new Error(`HTTP ${res.status}`);
     text = await res.text();
   } catch (err) { setState('error', `cannot read index.json: ${err.message}`); return; }
-  call({ type: 'init', index: text, res, webgl2Only: params.get('backend') === 'webgl2' });
+  call({ type: 'init', index: text, res, webgl2Only: params.get('backend') === 'webgl2',
+    wasm: params.get('wasm') || undefined });
 }
 
 main();

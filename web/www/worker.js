@@ -1,7 +1,29 @@
 // The demo's Web Worker: the WAM, the simulator and the renderer run here (wasm), so the page never
-// freezes. Messages in: init, load, run, cancel, mcap. Messages out: catalog, ready, loaded, seeded,
+// freezes. Messages in: init (index, res, webgl2Only, wasm), load, run, cancel, mcap. Messages out: catalog, ready, loaded, seeded,
 // block, grounded, done, mcap, error.
-import init, { Demo, catalog } from './pkg/regen_web.js';
+
+// Two builds of the same module (web/build.sh): pkg-relaxed/ runs its products with relaxed-SIMD
+// fused multiply-adds, pkg/ (simd128 only) is the fallback. `relaxedSimd` validates a function
+// that computes one f32x4.relaxed_madd; init's `wasm` ('relaxed-simd' | 'simd128') overrides.
+const SPLAT_ONE = [0x43, 0x00, 0x00, 0x80, 0x3f, 0xfd, 0x13]; // f32.const 1; f32x4.splat
+const MADD_BODY = [0x00, ...SPLAT_ONE, ...SPLAT_ONE, ...SPLAT_ONE, 0xfd, 0x85, 0x02, 0x0b];
+const RELAXED_PROBE = new Uint8Array([0x00, 0x61, 0x73, 0x6d, 0x01, 0x00, 0x00, 0x00, // header
+  0x01, 0x05, 0x01, 0x60, 0x00, 0x01, 0x7b, // type: () -> v128
+  0x03, 0x02, 0x01, 0x00, // one function of that type
+  0x0a, MADD_BODY.length + 2, 0x01, MADD_BODY.length, ...MADD_BODY]);
+const relaxedSimd = () => { try { return WebAssembly.validate(RELAXED_PROBE); } catch (_) { return false; } };
+
+let Demo = null;
+let catalog = null;
+let wasmModule = null;
+
+async function loadModule(choice) {
+  const relaxed = choice ? choice === 'relaxed-simd' : relaxedSimd();
+  const m = await import(relaxed ? './pkg-relaxed/regen_web.js' : './pkg/regen_web.js');
+  await m.default();
+  ({ Demo, catalog } = m);
+  wasmModule = Demo.wasm_module();
+}
 
 const CACHE = 'regen-models-v1';
 let demo = null;
@@ -68,10 +90,10 @@ async function run(settings) {
 
 const handlers = {
   async init(msg) {
-    await init();
+    await loadModule(msg.wasm);
     post({ type: 'catalog', catalog: JSON.parse(catalog(msg.index)) });
     demo = await Demo.create(msg.res || 64, Boolean(msg.webgl2Only));
-    post({ type: 'ready', backend: demo.backend(), simd: Demo.simd() });
+    post({ type: 'ready', backend: demo.backend(), simd: Demo.simd(), wasm: wasmModule });
   },
   load,
   async run(msg) { await run(msg.settings); },

@@ -34,7 +34,7 @@ pub use config::{FutureTarget, InferenceDefaults, LossWeights, TimeSampling, Tra
 pub use dit::Condition;
 pub use ema::{Ema, EmaConfig};
 pub use fixed::{FixedOutput, FixedPrediction};
-pub use fused::wasm_simd_gemm;
+pub use fused::{wasm_relaxed_simd, wasm_simd_gemm};
 #[cfg(feature = "native")]
 pub use load::{RUN_MODEL, load_config, model_files};
 pub use lora::LoraConfig;

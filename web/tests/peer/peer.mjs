@@ -1,13 +1,15 @@
-// ReGen's wasm module and onnxruntime-web (wasm backend, SIMD, one thread) run one prediction of the
-// same network on the same inputs (`regen bench parity`'s dump, the twin's ONNX export): outputs are
-// compared, then predictions are timed in interleaved rounds. Query: iters (per round), rounds, steps.
-// The result (or {error}) is left in window.peerResult.
-import init, { Peer } from './pkg/regen_web.js';
+// ReGen's wasm modules and onnxruntime-web (wasm backend, SIMD, one thread) run one prediction of
+// the same network on the same inputs (`regen bench parity`'s dump, the twin's ONNX export):
+// outputs are compared, then predictions are timed in interleaved rounds (each round runs every
+// contender `iters` times, the starting contender rotating). Query: pkgs (comma-separated module
+// folders, default `pkg-relaxed,pkg`), iters, rounds, steps. The result (or {error}) is left in
+// window.peerResult.
 import * as ort from './ort/ort.wasm.min.mjs';
 
 const q = new URLSearchParams(location.search);
+const pkgs = (q.get('pkgs') || 'pkg-relaxed,pkg').split(',');
 const iters = Number(q.get('iters') || 5);
-const rounds = Number(q.get('rounds') || 5);
+const rounds = Number(q.get('rounds') || 7);
 const steps = Number(q.get('steps') || 5);
 
 const bytes = async (url) => {
@@ -40,11 +42,9 @@ const maxAbs = (a, b) => {
 const median = (xs) => [...xs].sort((x, y) => x - y)[Math.floor(xs.length / 2)];
 
 async function main() {
-  await init();
   const [weights, config, inputs, expected, onnx] = await Promise.all([
     bytes('dump/model.safetensors'), fetch('dump/model.json').then((r) => r.text()),
     bytes('dump/inputs.safetensors'), bytes('dump/expected.safetensors'), bytes('dump/model.onnx')]);
-  const peer = new Peer(weights, config, inputs, steps);
 
   ort.env.wasm.numThreads = 1;
   ort.env.wasm.proxy = false;
@@ -56,35 +56,48 @@ async function main() {
   for (const [name, key] of [['images', 'images'], ['proprio', 'pred_proprio'], ['text', 'pred_text'], ['noise', 'noise']]) {
     feeds[name] = new ort.Tensor('float32', t[key].data, t[key].shape);
   }
-  const ortRun = () => session.run(feeds);
-
-  // Agreement (first runs, also the warm-up).
-  const ours = peer.run();
-  const oursFrames = peer.frames();
-  const theirs = await ortRun();
+  const theirs = await session.run(feeds);
   const ref = safetensors(expected);
-  const check = {
-    sample_regen_vs_ort: maxAbs(ours, theirs.sample.data),
-    frames_regen_vs_ort: maxAbs(oursFrames, theirs.frames.data),
-    sample_wasm_vs_native: maxAbs(ours, ref.sample.data),
-    frames_wasm_vs_native: maxAbs(oursFrames, ref.frames.data),
-  };
-  peer.run(); await ortRun();
 
-  // Interleaved rounds: `iters` predictions of each, alternating which goes first.
-  const regen = [], theirsRate = [];
-  for (let r = 0; r < rounds; r++) {
-    const timeRegen = () => { const s = performance.now(); for (let i = 0; i < iters; i++) peer.run(); return performance.now() - s; };
-    const timeOrt = async () => { const s = performance.now(); for (let i = 0; i < iters; i++) await ortRun(); return performance.now() - s; };
-    let a, b;
-    if (r % 2 === 0) { a = timeRegen(); b = await timeOrt(); } else { b = await timeOrt(); a = timeRegen(); }
-    regen.push(iters * 1000 / a); theirsRate.push(iters * 1000 / b);
+  // Each module: loaded, checked against onnxruntime-web and the native dump, run once more.
+  const runners = { ort: () => session.run(feeds) };
+  const modules = {};
+  let stepsPerPrediction = null, batch = null;
+  for (const pkg of pkgs) {
+    const m = await import(`./${pkg}/regen_web.js`);
+    await m.default();
+    const peer = new m.Peer(weights, config, inputs, steps);
+    const ours = peer.run();
+    const frames = peer.frames();
+    modules[pkg] = {
+      module: m.Demo.wasm_module(),
+      sample_vs_ort: maxAbs(ours, theirs.sample.data),
+      frames_vs_ort: maxAbs(frames, theirs.frames.data),
+      sample_vs_native: maxAbs(ours, ref.sample.data),
+      frames_vs_native: maxAbs(frames, ref.frames.data),
+    };
+    peer.run();
+    runners[pkg] = async () => peer.run();
+    stepsPerPrediction = m.Peer.steps_per_prediction();
+    batch = peer.batch();
   }
+  await runners.ort();
+
+  const names = Object.keys(runners);
+  const rates = Object.fromEntries(names.map((k) => [k, []]));
+  for (let r = 0; r < rounds; r++) {
+    for (let i = 0; i < names.length; i++) {
+      const k = names[(i + r) % names.length];
+      const t0 = performance.now();
+      for (let j = 0; j < iters; j++) await runners[k]();
+      rates[k].push(iters * 1000 / (performance.now() - t0));
+    }
+  }
+  for (const pkg of pkgs) Object.assign(modules[pkg], { predictionsPerS: median(rates[pkg]), rounds: rates[pkg] });
   return {
-    batch: peer.batch(), steps, iters, rounds, stepsPerPrediction: Peer.steps_per_prediction(),
-    regenPredictionsPerS: median(regen), ortPredictionsPerS: median(theirsRate),
-    regenRounds: regen, ortRounds: theirsRate, ortVersion: ort.env.versions?.web ?? null,
-    crossOriginIsolated: self.crossOriginIsolated, ...check,
+    batch, steps, iters, rounds, stepsPerPrediction, modules,
+    ort: { predictionsPerS: median(rates.ort), rounds: rates.ort, version: ort.env.versions?.web ?? null },
+    crossOriginIsolated: self.crossOriginIsolated,
   };
 }
 

@@ -65,18 +65,23 @@ pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
     acc.iter().sum::<f32>() + rest
 }
 
-/// `max(a)` (`-inf` for an empty slice).
+/// `max(a)` (`-inf` for an empty slice; NaNs are skipped).
+///
+/// A comparison and a select rather than `f32::max`: `f32::max`'s signed-zero and NaN rules have
+/// no wasm simd128 instruction, so a wasm build calls `fmaxf` per element, while `v > m ? v : m`
+/// is one `maxps` on x86 and one `f32x4.pmax` in wasm.
 #[inline(always)]
 pub(crate) fn max(a: &[f32]) -> f32 {
+    let pick = |m: f32, v: f32| if v > m { v } else { m };
     let mut acc = [f32::NEG_INFINITY; LANES];
     let chunks = a.chunks_exact(LANES);
     let rest = chunks.remainder();
     for c in chunks {
         for (s, v) in acc.iter_mut().zip(c) {
-            *s = s.max(*v);
+            *s = pick(*s, *v);
         }
     }
-    acc.iter().chain(rest).fold(f32::NEG_INFINITY, |m, v| m.max(*v))
+    acc.iter().chain(rest).fold(f32::NEG_INFINITY, |m, v| pick(m, *v))
 }
 
 #[cfg(test)]

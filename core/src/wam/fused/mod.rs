@@ -15,15 +15,20 @@
 //! composed forms ([`super::dit::Dit::set_fused`]), which is how the tests compare the two end to
 //! end.
 //!
-//! The only `unsafe` code is the bounds-checked GEMM entry in `strided.rs`.
+//! The only `unsafe` code is the bounds-checked GEMM entry in `strided.rs`, the AVX2 dispatch and
+//! the vector load of `lanes.rs`.
 
 mod adamw;
 mod attention;
 mod block;
 pub(crate) mod composed;
 mod dispatch;
+#[cfg(any(test, all(target_arch = "wasm32", target_feature = "simd128")))]
+mod lanes;
 mod math;
 mod norm;
+#[cfg(any(test, all(target_arch = "wasm32", target_feature = "simd128")))]
+mod packed;
 mod pointwise;
 mod strided;
 
@@ -35,7 +40,7 @@ pub use adamw::{AdamWStep, adamw, sum_squares};
 #[cfg(test)]
 use block::Packing;
 pub use block::{BlockShape, block};
-pub use strided::wasm_simd_gemm;
+pub use strided::{wasm_relaxed_simd, wasm_simd_gemm};
 
 /// Joint multi-head softmax attention over the packed projection `qkv` `[B, S, 3d]` (queries, keys
 /// then values; head `h` uses features `h*dh..(h+1)*dh` of each): `[B, S, d]`, heads concatenated,

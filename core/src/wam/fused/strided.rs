@@ -1,5 +1,5 @@
-//! A bounds-checked, safe entry to the `gemm` crate's f32 kernel for strided matrices: the only
-//! `unsafe` code of the fused kernels.
+//! A bounds-checked, safe entry to the `gemm` crate's f32 kernel for strided matrices (in a wasm
+//! build with simd128, to the packed kernel of [`super::packed`] instead).
 //!
 //! The fused attention multiplies per-head views of a `[S, 3d]` QKV block (row stride `3d`) without
 //! copying them out, so it needs general row/column strides, which candle's `matmul` does not take;
@@ -60,11 +60,18 @@ pub(crate) fn matmul(
     product(dst, dst_offset, dst_rs, lhs, rhs, alpha, accumulate, gemm::Parallelism::None);
 }
 
-/// Whether the GEMM runs gemm's wasm SIMD (simd128) micro-kernels: true only in a wasm32 module
-/// built with simd128 whose gemm dispatches to them (candle-core's wasm build turns gemm's
-/// `wasm-simd128-enable` on; the browser test asserts this stays so).
+/// Whether candle's GEMM runs gemm's wasm SIMD (simd128) micro-kernels: true only in a wasm32
+/// module built with simd128 whose gemm dispatches to them (candle-core's wasm build turns gemm's
+/// `wasm-simd128-enable` on; the browser test asserts this stays so). The fused kernels' own
+/// products run [`super::packed`] there.
 pub fn wasm_simd_gemm() -> bool {
     cfg!(all(target_arch = "wasm32", target_feature = "simd128")) && gemm::get_wasm_simd128()
+}
+
+/// Whether this is the relaxed-SIMD wasm module, whose fused products run fused multiply-adds
+/// (`f32x4.relaxed_madd`, [`super::lanes::madd`]).
+pub fn wasm_relaxed_simd() -> bool {
+    cfg!(all(target_arch = "wasm32", target_feature = "simd128", feature = "wasm-relaxed-simd"))
 }
 
 /// [`matmul`] of a large product, split by `gemm` over the threads of the current rayon pool.
@@ -111,6 +118,13 @@ fn product(
         }
         return;
     }
+    #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+    {
+        // One thread in the browser; the packed kernel's FMA where the module has relaxed SIMD.
+        let _ = parallelism;
+        super::packed::product(dst, dst_offset, dst_rs, lhs, rhs, alpha, accumulate);
+    }
+    #[cfg(not(all(target_arch = "wasm32", target_feature = "simd128")))]
     // SAFETY: the asserts above prove that every element `gemm` reads, `lhs.offset + i*rs + j*cs`
     // for i < rows, j < cols (and the same for `rhs`), lies inside its slice, and every element it
     // writes, `dst_offset + i*dst_rs + j` for i < m, j < n, lies inside `dst`; distinct (i, j) map to
@@ -138,7 +152,7 @@ fn product(
             false,
             parallelism,
         );
-    }
+    };
 }
 
 #[cfg(test)]
