@@ -6,7 +6,8 @@
 # 1. A Python venv with torch, onnx and onnxruntime (native/scripts/torch_venv.sh:
 #    ${REGEN_TORCH_VENV:-target/torch-venv}, filled when it lacks them).
 # 2. `regen bench parity --batch 1` dumps one prediction's inputs and outputs for the model and
-#    times that prediction natively at one thread (`--time`, RAYON_NUM_THREADS=1).
+#    times that prediction natively at one thread (`--time`, RAYON_NUM_THREADS=1), before and after
+#    the browser run (native_1t is the mean of the two).
 # 3. The PyTorch twin exports the same prediction (tokenizer encode, 5 Euler steps, decode) to ONNX
 #    (`torch_twin.py export-onnx`, checked against the dump and under onnxruntime).
 # 4. web/build.sh builds the wasm module; onnxruntime-web (npm, pinned ORT_WEB_VERSION) is
@@ -53,8 +54,12 @@ torch_venv bench_vs_ort 'import torch, numpy, safetensors, onnx, onnxruntime' to
 
 # --- 2. dump + native timing ---
 cargo build --release -p regen-native >&2 || die "cargo build --release -p regen-native failed"
-RAYON_NUM_THREADS=1 target/release/regen --json bench parity --model "$MODEL" --batch 1 --flow-steps "$STEPS" \
-    --out "$SITE/dump" --time "$NATIVE_ITERS" >"$WORK/native.json" || die "regen bench parity failed"
+# Run before and after the browser (this host's speed drifts): the native figure is their mean.
+native_run() {
+    RAYON_NUM_THREADS=1 target/release/regen --json bench parity --model "$MODEL" --batch 1 --flow-steps "$STEPS" \
+        --out "$SITE/dump" --time "$NATIVE_ITERS" >"$WORK/native.$1.json" || die "regen bench parity failed"
+}
+native_run before
 
 # --- 3. ONNX export ---
 "$PY" -W ignore native/scripts/torch_twin.py export-onnx --dump "$SITE/dump" --out "$SITE/dump/model.onnx" \
@@ -81,6 +86,7 @@ done
 # --- 5. the browser run ---
 node web/tests/bench_vs_ort.mjs "$SITE" "$ITERS" "$ROUNDS" "$STEPS" >"$WORK/browser.json" \
     || die "the browser run failed"
+native_run after
 python3 - "$WORK" <<'PY'
 import json, sys
 from pathlib import Path
@@ -98,7 +104,10 @@ def last_json(path):
                 continue
     sys.exit(f"bench_vs_ort: error: no JSON result in {path}")
 
-native, export, browser = (last_json(work / f) for f in ("native.json", "export.json", "browser.json"))
+runs = [last_json(work / f"native.{w}.json") for w in ("before", "after")]
+export, browser = (last_json(work / f) for f in ("export.json", "browser.json"))
+native = dict(runs[0], predictions_per_s=sum(r["predictions_per_s"] for r in runs) / 2,
+              runs=[r["predictions_per_s"] for r in runs])
 if "error" in browser:
     sys.exit(f"bench_vs_ort: error: the page failed: {browser['error']}")
 per = browser["stepsPerPrediction"] * browser["batch"]

@@ -62,6 +62,36 @@ mod imp {
             f32x4_extract_lane::<3>(v),
         ]
     }
+
+    /// `a + b`.
+    #[inline(always)]
+    pub(crate) fn add(a: F32x4, b: F32x4) -> F32x4 {
+        f32x4_add(a, b)
+    }
+
+    /// `a * b`.
+    #[inline(always)]
+    pub(crate) fn mul(a: F32x4, b: F32x4) -> F32x4 {
+        f32x4_mul(a, b)
+    }
+
+    /// Writes the lanes to `s[0..4]`.
+    #[inline(always)]
+    pub(crate) fn store(s: &mut [f32], v: F32x4) {
+        assert!(s.len() >= 4);
+        // SAFETY: `s` holds at least four f32s (checked above); `v128_store` has no alignment
+        // requirement.
+        unsafe { v128_store(s.as_mut_ptr().cast::<v128>(), v) }
+    }
+
+    /// The lane sums of four vectors, `[sum c0, sum c1, sum c2, sum c3]`, each as
+    /// `(x0 + x2) + (x1 + x3)`: two rounds of shuffles and adds.
+    #[inline(always)]
+    pub(crate) fn sums4(c: [F32x4; 4]) -> F32x4 {
+        let s01 = f32x4_add(i32x4_shuffle::<0, 4, 1, 5>(c[0], c[1]), i32x4_shuffle::<2, 6, 3, 7>(c[0], c[1]));
+        let s23 = f32x4_add(i32x4_shuffle::<0, 4, 1, 5>(c[2], c[3]), i32x4_shuffle::<2, 6, 3, 7>(c[2], c[3]));
+        f32x4_add(i32x4_shuffle::<0, 1, 4, 5>(s01, s23), i32x4_shuffle::<2, 3, 6, 7>(s01, s23))
+    }
 }
 
 #[cfg(not(all(target_arch = "wasm32", target_feature = "simd128")))]
@@ -97,6 +127,30 @@ mod imp {
     #[inline(always)]
     pub(crate) fn lanes(v: F32x4) -> [f32; 4] {
         v
+    }
+
+    /// `a + b`.
+    #[inline(always)]
+    pub(crate) fn add(a: F32x4, b: F32x4) -> F32x4 {
+        std::array::from_fn(|i| a[i] + b[i])
+    }
+
+    /// `a * b`.
+    #[inline(always)]
+    pub(crate) fn mul(a: F32x4, b: F32x4) -> F32x4 {
+        std::array::from_fn(|i| a[i] * b[i])
+    }
+
+    /// Writes the lanes to `s[0..4]`.
+    #[inline(always)]
+    pub(crate) fn store(s: &mut [f32], v: F32x4) {
+        s[..4].copy_from_slice(&v);
+    }
+
+    /// The lane sums of four vectors, each as `(x0 + x2) + (x1 + x3)` (the wasm order).
+    #[inline(always)]
+    pub(crate) fn sums4(c: [F32x4; 4]) -> F32x4 {
+        c.map(|x| (x[0] + x[2]) + (x[1] + x[3]))
     }
 }
 

@@ -62,7 +62,8 @@ const DR: usize = 2;
 const DC: usize = 4;
 
 /// [`product`] when both operands are contiguous along the depth (`x W^T`, `Q K^T`): dot products
-/// of `DR` left rows with `DC` right columns at a time, four depths per vector, no packing.
+/// of `DR` left rows with `DC` right columns at a time, four depths per vector, no packing; each
+/// row's `DC` sums leave the kernel as one vector and are stored as one.
 #[cfg_attr(
     all(target_arch = "wasm32", feature = "wasm-relaxed-simd"),
     target_feature(enable = "relaxed-simd")
@@ -79,9 +80,17 @@ fn dots(
     let (m, k, n) = (lhs.rows, lhs.cols, rhs.cols);
     let row = |i: usize| &lhs.data[lhs.offset + i * lhs.rs..][..k];
     let col = |j: usize| &rhs.data[rhs.offset + j * rhs.cs..][..k];
-    let mut put = |i: usize, j: usize, v: f32| {
-        let o = &mut dst[dst_offset + i * dst_rs + j];
-        *o = if accumulate { *o + alpha * v } else { alpha * v };
+    let va = lanes::splat(alpha);
+    let mut put = |i: usize, j0: usize, nc: usize, v: F32x4| {
+        let out = &mut dst[dst_offset + i * dst_rs + j0..][..nc];
+        if nc == DC {
+            let v = lanes::mul(va, v);
+            lanes::store(out, if accumulate { lanes::add(lanes::load(out), v) } else { v });
+        } else {
+            for (o, x) in out.iter_mut().zip(lanes::lanes(v)) {
+                *o = if accumulate { *o + alpha * x } else { alpha * x };
+            }
+        }
     };
     for j0 in (0..n).step_by(DC) {
         let cols: [&[f32]; DC] = std::array::from_fn(|c| col((j0 + c).min(n - 1)));
@@ -89,26 +98,26 @@ fn dots(
         let mut i0 = 0;
         while i0 + DR <= m {
             let block = dot_block::<DR>(std::array::from_fn(|r| row(i0 + r)), cols);
-            for (r, vals) in block.iter().enumerate() {
-                vals.iter().take(nc).enumerate().for_each(|(c, &v)| put(i0 + r, j0 + c, v));
+            for (r, v) in block.into_iter().enumerate() {
+                put(i0 + r, j0, nc, v);
             }
             i0 += DR;
         }
         for i in i0..m {
-            let block = dot_block::<1>([row(i)], cols);
-            block[0].iter().take(nc).enumerate().for_each(|(c, &v)| put(i, j0 + c, v));
+            put(i, j0, nc, dot_block::<1>([row(i)], cols)[0]);
         }
     }
 }
 
-/// The `R x DC` dot products of `R` rows and `DC` columns of the same length.
+/// The `R x DC` dot products of `R` rows and `DC` (= 4) columns of the same length, one vector of
+/// `DC` sums per row.
 #[cfg_attr(
     all(target_arch = "wasm32", feature = "wasm-relaxed-simd"),
     target_feature(enable = "relaxed-simd"),
     inline
 )]
 #[cfg_attr(not(all(target_arch = "wasm32", feature = "wasm-relaxed-simd")), inline(always))]
-fn dot_block<const R: usize>(rows: [&[f32]; R], cols: [&[f32]; DC]) -> [[f32; DC]; R] {
+fn dot_block<const R: usize>(rows: [&[f32]; R], cols: [&[f32]; DC]) -> [F32x4; R] {
     let k = cols[0].len();
     let k4 = k - k % 4;
     let mut acc = [[lanes::zero(); DC]; R];
@@ -123,15 +132,14 @@ fn dot_block<const R: usize>(rows: [&[f32]; R], cols: [&[f32]; DC]) -> [[f32; DC
         }
         p += 4;
     }
-    let mut out = [[0f32; DC]; R];
-    for r in 0..R {
-        for c in 0..DC {
-            let l = lanes::lanes(acc[r][c]);
-            let tail: f32 = (k4..k).map(|q| rows[r][q] * cols[c][q]).sum();
-            out[r][c] = (l[0] + l[1]) + (l[2] + l[3]) + tail;
+    std::array::from_fn(|r| {
+        let sums = lanes::sums4(acc[r]);
+        if k4 == k {
+            return sums;
         }
-    }
-    out
+        let tail: [f32; DC] = std::array::from_fn(|c| (k4..k).map(|q| rows[r][q] * cols[c][q]).sum());
+        lanes::add(sums, lanes::load(&tail))
+    })
 }
 
 /// The rows of `v` in panels of [`MR`]: panel `b`, depth `p`, row `i` at `(b k + p) MR + i`;
