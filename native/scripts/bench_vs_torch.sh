@@ -89,18 +89,13 @@ done
 import json, statistics, sys
 from pathlib import Path
 
+sys.path.insert(0, "native/scripts")
+import bench_json  # noqa: E402
+
 work, as_json, threads = Path(sys.argv[1]), sys.argv[2] == "1", [int(t) for t in sys.argv[3:]]
 
 def last_json(path):
-    """The last JSON object of a run's stdout (regen may pretty-print it over several lines)."""
-    lines = path.read_text().splitlines()
-    for i in range(len(lines) - 1, -1, -1):
-        if lines[i].startswith("{"):
-            try:
-                return json.loads("\n".join(lines[i:]))
-            except json.JSONDecodeError:
-                continue
-    sys.exit(f"bench_vs_torch: error: no JSON result in {path}")
+    return bench_json.last_json(path, "bench_vs_torch")
 
 def cell(what, t):
     runs = {impl: [last_json(p) for p in sorted(work.glob(f"{what}.{t}.{impl}.*.out"))]

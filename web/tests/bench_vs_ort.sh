@@ -91,18 +91,13 @@ python3 - "$WORK" <<'PY'
 import json, sys
 from pathlib import Path
 
+sys.path.insert(0, "native/scripts")
+import bench_json  # noqa: E402
+
 work = Path(sys.argv[1])
 
 def last_json(path):
-    """The last JSON object of a file (regen pretty-prints it over several lines)."""
-    lines = path.read_text().splitlines()
-    for i in range(len(lines) - 1, -1, -1):
-        if lines[i].startswith("{"):
-            try:
-                return json.loads("\n".join(lines[i:]))
-            except json.JSONDecodeError:
-                continue
-    sys.exit(f"bench_vs_ort: error: no JSON result in {path}")
+    return bench_json.last_json(path, "bench_vs_ort")
 
 runs = [last_json(work / f"native.{w}.json") for w in ("before", "after")]
 export, browser = (last_json(work / f) for f in ("export.json", "browser.json"))
