@@ -167,18 +167,19 @@ fn pack_cols(v: View<'_>, j0: usize, nr: usize, out: &mut [f32]) {
     if nr < NR {
         out.fill(0.0);
     }
+    if v.cs == 1 && v.rs != 1 {
+        // Row-major: each depth's columns are contiguous; copy them as rows.
+        for (p, d) in out.chunks_exact_mut(NR).enumerate() {
+            d[..nr].copy_from_slice(&v.data[v.offset + p * v.rs + j0..][..nr]);
+        }
+        return;
+    }
     let k = v.rows;
     for j in 0..nr {
         let c = v.offset + (j0 + j) * v.cs;
         let dst = out.iter_mut().skip(j).step_by(NR);
         if v.rs == 1 {
             dst.zip(&v.data[c..c + k]).for_each(|(d, &x)| *d = x);
-        } else if j == 0 && nr == NR && v.cs == 1 {
-            // Row-major: each depth's NR columns are contiguous; copy them as rows.
-            for (p, d) in out.chunks_exact_mut(NR).enumerate() {
-                d.copy_from_slice(&v.data[v.offset + p * v.rs + j0..][..NR]);
-            }
-            return;
         } else {
             dst.enumerate().for_each(|(p, d)| *d = v.data[c + p * v.rs]);
         }
