@@ -466,10 +466,12 @@ impl CandleWam {
         &self.dit
     }
 
-    /// Runs the transformer's blocks on the fused CPU kernels (`true`, the default) or on their
-    /// composed candle forms (see [`Dit::set_fused`]).
+    /// Runs the transformer's blocks and the tokenizer's convolutions on the fused CPU kernels
+    /// (`true`, the default) or on their composed candle forms (see [`Dit::set_fused`] and
+    /// [`ImageTokenizer::set_fused`]).
     pub fn set_fused_kernels(&mut self, fused: bool) {
         self.dit.set_fused(fused);
+        self.tokenizer.set_fused(fused);
     }
 
     /// Integrates the flow from seeded noise: flat predictions `[B, F]`. The noise comes from

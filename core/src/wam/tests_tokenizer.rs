@@ -156,3 +156,21 @@ fn lr_schedule_warms_up_and_decays() {
     assert!(lr_at(999, 1000, 1.0) < 0.06);
     assert!(lr_at(500, 1000, 1.0) > lr_at(800, 1000, 1.0));
 }
+
+#[test]
+fn the_fused_convolutions_leave_encode_and_decode_unchanged() {
+    let cfg = TokenizerConfig { blocks: 1, ..TokenizerConfig::tiny() };
+    let (_vm, tok) = build(&cfg, 3);
+    let fused = tok.frozen();
+    let mut plain = tok.frozen();
+    plain.set_fused(false);
+    let x = images_to_tensor(&synthetic(3, cfg.res as u32), &Device::Cpu).unwrap();
+    let diff = |a: &candle_core::Tensor, b: &candle_core::Tensor| -> f32 {
+        (a - b).unwrap().abs().unwrap().flatten_all().unwrap().max(0).unwrap().to_scalar().unwrap()
+    };
+    let (z, z0) = (fused.encode(&x).unwrap(), plain.encode(&x).unwrap());
+    assert!(!z.track_op(), "an untracked encode takes the fused kernel");
+    assert!(diff(&z, &z0) < 1e-5, "latents differ by {}", diff(&z, &z0));
+    let (y, y0) = (fused.decode(&z0).unwrap(), plain.decode(&z0).unwrap());
+    assert!(diff(&y, &y0) < 1e-5, "reconstructions differ by {}", diff(&y, &y0));
+}

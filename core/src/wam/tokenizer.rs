@@ -17,6 +17,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use super::fused;
 use super::ops::{mse, pixel_shuffle, pixel_unshuffle, seeded_var_builder};
 use crate::data::{Image, mean_psnr};
 use crate::error::{Error, Result};
@@ -131,6 +132,8 @@ pub struct ImageTokenizer {
     /// Residual convs per stage (0..=stages), encoder then decoder.
     enc_blocks: Vec<Vec<Conv2d>>,
     dec_blocks: Vec<Vec<Conv2d>>,
+    /// Whether untracked CPU convolutions run the fused kernel ([`fused::conv3x3`]).
+    fused: bool,
 }
 
 fn conv3(c_in: usize, c_out: usize, stride: usize, vb: VarBuilder) -> Result<Conv2d> {
@@ -138,8 +141,16 @@ fn conv3(c_in: usize, c_out: usize, stride: usize, vb: VarBuilder) -> Result<Con
     Ok(candle_nn::conv2d(c_in, c_out, 3, cfg, vb)?)
 }
 
-fn residual(x: Tensor, convs: &[Conv2d]) -> Result<Tensor> {
-    convs.iter().try_fold(x, |x, c| Ok((&x + c.forward(&x)?.silu()?)?))
+/// `c` applied to `x`: the fused kernel where it applies ([`fused::conv3x3`]), candle's otherwise.
+fn conv(c: &Conv2d, x: &Tensor, fused: bool) -> Result<Tensor> {
+    match c.bias() {
+        Some(b) if fused => fused::conv3x3(x, c.weight(), b, c.config().stride),
+        _ => Ok(c.forward(x)?),
+    }
+}
+
+fn residual(x: Tensor, convs: &[Conv2d], fused: bool) -> Result<Tensor> {
+    convs.iter().try_fold(x, |x, c| Ok((&x + conv(c, &x, fused)?.silu()?)?))
 }
 
 fn detach(c: &Conv2d) -> Conv2d {
@@ -173,7 +184,7 @@ impl ImageTokenizer {
                 .collect()
         };
         let (enc_blocks, dec_blocks) = (blocks(&ve)?, blocks(&vd)?);
-        Ok(ImageTokenizer { cfg, enc, dec, enc_blocks, dec_blocks })
+        Ok(ImageTokenizer { cfg, enc, dec, enc_blocks, dec_blocks, fused: true })
     }
 
     /// A copy whose weights are detached from every variable: gradients flow through it to its
@@ -185,7 +196,14 @@ impl ImageTokenizer {
             dec: detach_all(&self.dec),
             enc_blocks: self.enc_blocks.iter().map(|b| detach_all(b)).collect(),
             dec_blocks: self.dec_blocks.iter().map(|b| detach_all(b)).collect(),
+            fused: self.fused,
         }
+    }
+
+    /// Picks the fused convolution kernel (the default) or candle's own (same function): the
+    /// switch the tests compare them with.
+    pub fn set_fused(&mut self, fused: bool) {
+        self.fused = fused;
     }
 
     /// Its configuration.
@@ -203,11 +221,12 @@ impl ImageTokenizer {
         let x = images.affine(2.0, -1.0)?;
         let x = if self.cfg.patch > 1 { pixel_unshuffle(&x, self.cfg.patch)? } else { x };
         let n = self.cfg.stages();
-        let mut x = residual(self.enc[0].forward(&x)?.silu()?, &self.enc_blocks[0])?;
+        let f = self.fused;
+        let mut x = residual(conv(&self.enc[0], &x, f)?.silu()?, &self.enc_blocks[0], f)?;
         for s in 1..=n {
-            x = residual(self.enc[s].forward(&x)?.silu()?, &self.enc_blocks[s])?;
+            x = residual(conv(&self.enc[s], &x, f)?.silu()?, &self.enc_blocks[s], f)?;
         }
-        Ok(self.enc[n + 1].forward(&x)?.tanh()?)
+        Ok(conv(&self.enc[n + 1], &x, f)?.tanh()?)
     }
 
     /// `[B, C, R/f, R/f]` latents to `[B, 3, R, R]` images in (0, 1).
@@ -222,13 +241,14 @@ impl ImageTokenizer {
             )));
         }
         let n = self.cfg.stages();
-        let mut x = self.dec[0].forward(latents)?.silu()?;
+        let f = self.fused;
+        let mut x = conv(&self.dec[0], latents, f)?.silu()?;
         for s in (1..=n).rev() {
-            x = residual(x, &self.dec_blocks[s])?;
-            x = pixel_shuffle(&self.dec[s].forward(&x)?, 2)?.silu()?;
+            x = residual(x, &self.dec_blocks[s], f)?;
+            x = pixel_shuffle(&conv(&self.dec[s], &x, f)?, 2)?.silu()?;
         }
-        x = residual(x, &self.dec_blocks[0])?;
-        let x = self.dec[n + 1].forward(&x)?;
+        x = residual(x, &self.dec_blocks[0], f)?;
+        let x = conv(&self.dec[n + 1], &x, f)?;
         let x = if self.cfg.patch > 1 { pixel_shuffle(&x, self.cfg.patch)? } else { x };
         Ok(candle_nn::ops::sigmoid(&x)?)
     }

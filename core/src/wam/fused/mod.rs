@@ -22,6 +22,7 @@ mod adamw;
 mod attention;
 mod block;
 pub(crate) mod composed;
+mod conv;
 mod dispatch;
 #[cfg(any(test, all(target_arch = "wasm32", target_feature = "simd128")))]
 mod lanes;
@@ -75,6 +76,18 @@ pub fn silu(x: &Tensor) -> Result<Tensor> {
         return Ok(x.silu()?);
     }
     pointwise::silu(&x.contiguous()?)
+}
+
+/// A 3x3 convolution with padding 1 and `stride` (1 or 2) plus bias: `x [B, C, H, W]`, `w [O, C,
+/// 3, 3]`, `b [O]`. On the CPU, where no operand takes part in a gradient (`track_op`), it runs
+/// the fused im2col + GEMM kernel; otherwise candle's `conv2d` (same function).
+pub fn conv3x3(x: &Tensor, w: &Tensor, b: &Tensor, stride: usize) -> Result<Tensor> {
+    let tracked = x.track_op() || w.track_op() || b.track_op();
+    if tracked || !x.device().is_cpu() || x.dtype() != candle_core::DType::F32 || !(1..=2).contains(&stride) {
+        let y = x.conv2d(w, 1, stride, 1, 1)?;
+        return Ok(y.broadcast_add(&b.reshape((1, b.elem_count(), 1, 1))?)?);
+    }
+    Ok(x.contiguous()?.apply_op3_no_bwd(&w.contiguous()?, &b.contiguous()?, &conv::Conv3x3 { stride })?)
 }
 
 /// The f32 elements of a contiguous CPU operand of a custom op's forward pass.

@@ -180,3 +180,38 @@ fn fused_block_matches_composed_and_finite_differences() {
     let bad = super::block(&x, &m.narrow(1, 0, 5).unwrap(), &params, shape, 1e-6, true);
     assert!(bad.is_err());
 }
+
+#[test]
+fn the_fused_convolution_matches_candles_at_every_edge() {
+    // Odd and even sides, non-square maps, one-pixel maps, both strides.
+    for (i, &(n, c, o, h, w)) in
+        [(2, 3, 4, 7, 7), (1, 5, 2, 8, 5), (3, 2, 3, 1, 1), (1, 4, 6, 2, 9)].iter().enumerate()
+    {
+        let seed = 10 * i as u64;
+        let (x, wt, b) = (
+            randn(&[n, c, h, w], 1.0, seed),
+            randn(&[o, c, 3, 3], 0.5, seed + 1),
+            randn(&[o], 1.0, seed + 2),
+        );
+        for stride in [1, 2] {
+            let fused = x.apply_op3_no_bwd(&wt, &b, &super::conv::Conv3x3 { stride }).unwrap();
+            let want = x
+                .to_dtype(DType::F64)
+                .unwrap()
+                .conv2d(&wt.to_dtype(DType::F64).unwrap(), 1, stride, 1, 1)
+                .unwrap();
+            let want =
+                want.broadcast_add(&b.to_dtype(DType::F64).unwrap().reshape((1, o, 1, 1)).unwrap()).unwrap();
+            assert_eq!(fused.dims(), want.dims(), "case {i}, stride {stride}");
+            let err = max_abs(&(want.to_dtype(DType::F32).unwrap() - &fused).unwrap());
+            assert!(err < 1e-5 * max_abs(&want).max(1.0), "case {i}, stride {stride}: max error {err}");
+            // The public entry takes the kernel for untracked operands and candle's for tracked ones.
+            let entry = super::conv3x3(&x, &wt, &b, stride).unwrap();
+            assert_eq!(max_abs(&(&entry - &fused).unwrap()), 0.0);
+            let v = Var::from_tensor(&x).unwrap();
+            let tracked = super::conv3x3(v.as_tensor(), &wt, &b, stride).unwrap();
+            assert!(tracked.track_op(), "a tracked input keeps its gradient path");
+            assert!(max_abs(&(&tracked - &fused).unwrap()) < 1e-5 * max_abs(&want).max(1.0));
+        }
+    }
+}

@@ -103,6 +103,18 @@ pub struct ContinualArgs {
     /// the paper's fixed-horizon ablation).
     #[arg(long, default_value = "value")]
     termination: Termination,
+    /// PackNet: fraction of a stage's free weights pruned after the stage (0 to <1; default: the
+    /// preset's).
+    #[arg(long, value_parser = parse_prune)]
+    prune: Option<f64>,
+    /// PackNet: re-training steps of the kept weights after each pruning (0: none; default: the
+    /// preset's).
+    #[arg(long)]
+    retrain: Option<usize>,
+    /// PackNet: test trials per task of the stage's own tasks before pruning, after it and after
+    /// re-training (0: only the loss probe; default: the preset's).
+    #[arg(long)]
+    prune_trials: Option<usize>,
     /// Train demonstrations per task (default: the preset's).
     #[arg(long, value_parser = parse_positive)]
     demos_per_task: Option<usize>,
@@ -149,6 +161,14 @@ fn parse_lr(s: &str) -> Result<f64, String> {
     }
 }
 
+/// `--prune`: a fraction in [0, 1).
+fn parse_prune(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (0.0..1.0).contains(&v) => Ok(v),
+        _ => Err(format!("`{s}` is not a prune fraction in [0, 1)")),
+    }
+}
+
 /// `--replay-fraction`: `union` or a fraction in [0, 1].
 fn parse_mix(s: &str) -> Result<ReplayMix, String> {
     if s == "union" {
@@ -182,6 +202,10 @@ fn requested(a: &ContinualArgs, preset: Preset) -> anyhow::Result<Protocol> {
     c.generate.best_of = a.best_of.unwrap_or(c.generate.best_of);
     c.generate = c.generate.with_termination(a.termination);
     c.generate.predict.seed = a.seed;
+    let p = &mut c.packnet;
+    p.prune = a.prune.unwrap_or(p.prune);
+    p.retrain = a.retrain.unwrap_or(p.retrain);
+    p.check_trials = a.prune_trials.unwrap_or(p.check_trials);
     c.demos_per_task = a.demos_per_task.unwrap_or(c.demos_per_task).min(regen_core::suites::TRAIN_INITS);
     let e = &mut c.eval;
     e.trials = a.trials.unwrap_or(e.trials);
