@@ -554,7 +554,7 @@ impl Policy for CandleWam {
         opts: &PredictOptions,
         seeds: &[u64],
     ) -> Result<Vec<ActionChunk>> {
-        super::act_by_predicting(self, obs, instructions, opts, seeds)
+        self.act_batch(obs, instructions, opts, seeds)
     }
 }
 
@@ -605,25 +605,54 @@ impl CandleWam {
         if obs.is_empty() {
             return Ok(Vec::new());
         }
-        let b = obs.len();
         let cond = self.condition(obs, instructions)?;
         let x = self.sample(&cond, opts, seeds)?;
-        let layout = self.dit.layout();
         let frames = tensor_to_images(&self.decode_sample(&cond, &x)?)?;
         let rows = x.to_vec2::<f32>()?;
-        let mut out = Vec::with_capacity(b);
+        let mut out = Vec::with_capacity(obs.len());
         for (row, pair) in rows.iter().zip(frames.chunks_exact(2)) {
-            let actions = row[..layout.action_len()]
-                .chunks_exact(ACTION_DIM)
-                .map(|a| self.stats.denormalize_action(&std::array::from_fn(|k| a[k])))
-                .collect();
-            let p = &row[layout.proprio_offset()..layout.value_offset()];
-            let proprio = self.stats.denormalize_proprio(&std::array::from_fn(|k| p[k]));
-            let value = ((row[layout.value_offset()] + 1.0) * 0.5).clamp(0.0, 1.0);
+            let (actions, proprio, value) = self.read_row(row);
             let future = Observation { agentview: pair[0].clone(), wrist: pair[1].clone(), proprio };
             out.push(Prediction { actions, future, value });
         }
         Ok(out)
+    }
+
+    /// Only the action chunks and values of [`Self::predict_batch`] (the same samples): the
+    /// predicted frames are never decoded, which closed-loop control does not need.
+    fn act_batch(
+        &self,
+        obs: &[Observation],
+        instructions: &[&str],
+        opts: &PredictOptions,
+        seeds: &[u64],
+    ) -> Result<Vec<ActionChunk>> {
+        super::check_rows(obs.len(), instructions.len(), seeds.len())?;
+        if obs.is_empty() {
+            return Ok(Vec::new());
+        }
+        let x = self.sample(&self.condition(obs, instructions)?, opts, Some(seeds))?;
+        let rows = x.to_vec2::<f32>()?;
+        Ok(rows
+            .iter()
+            .map(|row| {
+                let (actions, _, value) = self.read_row(row);
+                ActionChunk { actions, value: Some(value) }
+            })
+            .collect())
+    }
+
+    /// One flat prediction row: its denormalised actions, proprio and value in [0, 1].
+    fn read_row(&self, row: &[f32]) -> (Vec<[f32; ACTION_DIM]>, [f32; PROPRIO_DIM], f32) {
+        let layout = self.dit.layout();
+        let actions = row[..layout.action_len()]
+            .chunks_exact(ACTION_DIM)
+            .map(|a| self.stats.denormalize_action(&std::array::from_fn(|k| a[k])))
+            .collect();
+        let p = &row[layout.proprio_offset()..layout.value_offset()];
+        let proprio = self.stats.denormalize_proprio(&std::array::from_fn(|k| p[k]));
+        let value = ((row[layout.value_offset()] + 1.0) * 0.5).clamp(0.0, 1.0);
+        (actions, proprio, value)
     }
 }
 

@@ -76,6 +76,22 @@ fn actions_of(p: &[Prediction]) -> Vec<f32> {
 }
 
 #[test]
+fn acting_returns_the_predictions_chunks_without_decoding_frames() {
+    let eps = [episode(20, 0, true, 32), episode(12, 1, false, 32)];
+    let model = tiny_model(&eps.iter().collect::<Vec<_>>());
+    let obs: Vec<Observation> = [&eps[0].steps[3], &eps[1].steps[5]].map(|s| s.obs.clone()).into();
+    let instr = ["put the bowl on the plate", "open the drawer"];
+    let opts = PredictOptions { steps: 3, seed: 0, temperature: 1.0 };
+    let seeds = [4, 9];
+    let chunks = model.act(&obs, &instr, &opts, &seeds).unwrap();
+    let want = act_by_predicting(&model, &obs, &instr, &opts, &seeds).unwrap();
+    assert_eq!(chunks, want, "the same samples, bit for bit");
+    assert_ne!(chunks[0].actions, chunks[1].actions);
+    assert!(model.act(&obs, &instr[..1], &opts, &seeds).is_err());
+    assert!(model.act(&[], &[], &opts, &[]).unwrap().is_empty());
+}
+
+#[test]
 fn predict_shapes_ranges_and_seeding() {
     let eps = [episode(20, 0, true, 32), episode(12, 1, false, 32)];
     let model = tiny_model(&eps.iter().collect::<Vec<_>>());
