@@ -151,11 +151,72 @@ impl StageEvalConfig {
     }
 }
 
+/// How much of a stage's free weights PackNet prunes after the stage. Serialised as the fraction
+/// or as the rule's name (`"by-tasks"`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Prune {
+    /// The same fraction, in [0, 1), after every stage.
+    Fraction(f64),
+    /// A rule that sets each stage's fraction.
+    Rule(PruneRule),
+}
+
+/// The rules of [`Prune::Rule`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PruneRule {
+    /// Capacity in proportion to tasks: a stage that introduces `k` of the `n` tasks from it to
+    /// the plan's end keeps `k / n` of the free weights (prunes `1 - k / n`). Every task then owns
+    /// about the same share of the network, and the last stage keeps all that is left.
+    ByTasks,
+}
+
+impl Prune {
+    /// The fraction pruned after stage `stage` (1-based) of `plan`.
+    pub fn fraction(&self, plan: &StagePlan, stage: usize) -> f64 {
+        match *self {
+            Prune::Fraction(f) => f,
+            Prune::Rule(PruneRule::ByTasks) => {
+                let rest: usize = plan.stages.iter().skip(stage - 1).map(Vec::len).sum();
+                let own = plan.stages.get(stage - 1).map_or(0, Vec::len);
+                if rest == 0 { 0.0 } else { 1.0 - own as f64 / rest as f64 }
+            }
+        }
+    }
+}
+
+impl fmt::Display for Prune {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Prune::Fraction(x) => write!(f, "{x}"),
+            Prune::Rule(PruneRule::ByTasks) => f.write_str("by-tasks"),
+        }
+    }
+}
+
+impl FromStr for Prune {
+    type Err = Error;
+
+    /// `by-tasks` or a fraction in [0, 1).
+    fn from_str(s: &str) -> Result<Prune> {
+        if s == "by-tasks" {
+            return Ok(Prune::Rule(PruneRule::ByTasks));
+        }
+        match s.parse::<f64>() {
+            Ok(v) if (0.0..1.0).contains(&v) => Ok(Prune::Fraction(v)),
+            _ => Err(Error::InvalidArgument(format!(
+                "`{s}` is neither `by-tasks` nor a prune fraction in [0, 1)"
+            ))),
+        }
+    }
+}
+
 /// PackNet's settings.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PackNetConfig {
-    /// Fraction of a stage's free entries pruned after the stage.
-    pub prune: f64,
+    /// How much of a stage's free entries is pruned after the stage.
+    pub prune: Prune,
     /// Re-training steps of the kept entries after each pruning.
     pub retrain: usize,
     /// Test trials per task of the stage's own tasks before pruning, after it and after
@@ -241,7 +302,7 @@ impl ContinualConfig {
             },
             ewc: EwcConfig { fisher_samples: fisher, ..EwcConfig::default() },
             lora: LoraConfig::default(),
-            packnet: PackNetConfig { prune: 0.75, retrain, check_trials: check },
+            packnet: PackNetConfig { prune: Prune::Fraction(0.75), retrain, check_trials: check },
             seed: 0,
         }
     }
@@ -274,7 +335,7 @@ impl ContinualConfig {
         }
         crate::wam::InferenceDefaults { exec_horizon: e.exec_horizon, temperature: e.temperature }
             .validate()?;
-        if !(0.0..1.0).contains(&self.packnet.prune) {
+        if matches!(self.packnet.prune, Prune::Fraction(f) if !(0.0..1.0).contains(&f)) {
             return bad(format!("the PackNet prune fraction {} must be in [0, 1)", self.packnet.prune));
         }
         if self.plan.suite != self.suite {

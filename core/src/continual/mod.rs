@@ -47,7 +47,8 @@ mod tests_runner;
 
 pub use analyses::{Analyses, XyPaths};
 pub use config::{
-    ContinualConfig, FinetuneConfig, PackNetConfig, Preset, ReplayConfig, ReplayMix, StageEvalConfig,
+    ContinualConfig, FinetuneConfig, PackNetConfig, Preset, Prune, PruneRule, ReplayConfig, ReplayMix,
+    StageEvalConfig,
 };
 #[cfg(not(target_arch = "wasm32"))]
 pub use context::{MixedSampler, StageContext, StageData, TrainRecord};

@@ -55,8 +55,6 @@ pub struct PruneCheck {
 /// The per-entry owners of every prunable matrix.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PackNet {
-    /// Fraction of a stage's free entries pruned after it.
-    pub prune: f64,
     owners: BTreeMap<String, Vec<u8>>,
 }
 
@@ -71,28 +69,28 @@ fn values(var: &Var) -> Result<Vec<f32>> {
 
 impl PackNet {
     /// Every entry of every prunable matrix of `model` free.
-    pub fn new(model: &CandleWam, prune: f64) -> Result<PackNet> {
-        if !(0.0..1.0).contains(&prune) {
-            return Err(Error::InvalidArgument(format!(
-                "the PackNet prune fraction must be in [0, 1), got {prune}"
-            )));
-        }
+    pub fn new(model: &CandleWam) -> Result<PackNet> {
         let owners = model
             .named_trainable_vars()?
             .into_iter()
             .filter(|(k, _)| is_prunable(k))
             .map(|(k, v)| (k, vec![FREE; v.elem_count()]))
             .collect();
-        Ok(PackNet { prune, owners })
+        Ok(PackNet { owners })
     }
 
     /// Prunes after stage `stage`, layer by layer (as PackNet does): in every matrix, the `prune`
-    /// fraction of its free entries with the smallest magnitude is zeroed in `model`; the rest become
-    /// owned by `stage`. Per-layer quotas keep every layer alive (a global threshold would empty the
-    /// small-magnitude layers, e.g. the adaLN modulation).
-    pub fn prune_stage(&mut self, model: &CandleWam, stage: u8) -> Result<PruneReport> {
+    /// fraction (in [0, 1)) of its free entries with the smallest magnitude is zeroed in `model`; the
+    /// rest become owned by `stage`. Per-layer quotas keep every layer alive (a global threshold
+    /// would empty the small-magnitude layers, e.g. the adaLN modulation).
+    pub fn prune_stage(&mut self, model: &CandleWam, stage: u8, prune: f64) -> Result<PruneReport> {
         if stage == FREE {
             return Err(Error::InvalidArgument("stage number too large for PackNet".into()));
+        }
+        if !(0.0..1.0).contains(&prune) {
+            return Err(Error::InvalidArgument(format!(
+                "the PackNet prune fraction must be in [0, 1), got {prune}"
+            )));
         }
         let vars: HashMap<String, Var> = model.named_trainable_vars()?.into_iter().collect();
         let (mut free_before, mut kept, mut pruned) = (0, 0, 0);
@@ -102,7 +100,7 @@ impl PackNet {
             // Free entries of this layer, smallest magnitude first (ties by position).
             let mut free: Vec<usize> = (0..w.len()).filter(|&i| owners[i] == FREE).collect();
             free.sort_by(|&a, &b| w[a].abs().total_cmp(&w[b].abs()).then(a.cmp(&b)));
-            let cut = ((free.len() as f64) * self.prune).round() as usize;
+            let cut = ((free.len() as f64) * prune).round() as usize;
             for (k, &i) in free.iter().enumerate() {
                 if k < cut {
                     w[i] = 0.0;
@@ -170,27 +168,20 @@ impl PackNet {
         Ok(copy)
     }
 
-    /// The owner maps as `u8` tensors named `owner.<name>`, plus `prune` (f64), to save between stages.
+    /// The owner maps as `u8` tensors named `owner.<name>`, to save between stages.
     pub fn to_tensors(&self) -> Result<HashMap<String, Tensor>> {
         let dev = candle_core::Device::Cpu;
         let mut out = HashMap::new();
         for (k, v) in &self.owners {
             out.insert(format!("owner.{k}"), Tensor::from_vec(v.clone(), v.len(), &dev)?);
         }
-        out.insert("prune".into(), Tensor::new(&[self.prune], &dev)?);
         Ok(out)
     }
 
-    /// Restores [`Self::to_tensors`] for `model` (every prunable matrix needs an owner map of its size).
+    /// Restores [`Self::to_tensors`] for `model` (every prunable matrix needs an owner map of its
+    /// size; other entries, such as the `prune` scalar older states carry, are ignored).
     pub fn from_tensors(model: &CandleWam, tensors: &HashMap<String, Tensor>) -> Result<PackNet> {
-        let prune = tensors
-            .get("prune")
-            .ok_or_else(|| Error::Model("PackNet state lacks `prune`".into()))?
-            .to_vec1::<f64>()?
-            .first()
-            .copied()
-            .ok_or_else(|| Error::Model("empty PackNet `prune`".into()))?;
-        let mut net = PackNet::new(model, prune)?;
+        let mut net = PackNet::new(model)?;
         for (name, owners) in &mut net.owners {
             let t = tensors
                 .get(&format!("owner.{name}"))

@@ -167,8 +167,8 @@ fn packnet_prunes_freezes_and_restores_each_stage() {
     let e = eps();
     let refs: Vec<_> = e.iter().collect();
     let model = tiny_model(&refs);
-    let mut net = PackNet::new(&model, 0.75).unwrap();
-    let r0 = net.prune_stage(&model, 0).unwrap();
+    let mut net = PackNet::new(&model).unwrap();
+    let r0 = net.prune_stage(&model, 0, 0.75).unwrap();
     assert_eq!(r0.kept + r0.pruned, r0.free_before);
     let expected: usize = model
         .named_trainable_vars()
@@ -213,7 +213,7 @@ fn packnet_prunes_freezes_and_restores_each_stage() {
         }
     }
     assert!(changed_free > 0, "free entries trained");
-    let r1 = net.prune_stage(&model, 1).unwrap();
+    let r1 = net.prune_stage(&model, 1, 0.75).unwrap();
     assert_eq!(r1.free_before, r0.pruned);
     // Stage-0 tasks see exactly the stage-0 network.
     let masked = net.masked_for_stage(&model, 0).unwrap();
@@ -221,7 +221,33 @@ fn packnet_prunes_freezes_and_restores_each_stage() {
     assert!(max_diff(&predict(&model, &probe), &stage0) > 1e-4, "stage 1 changed the full model");
     let back = PackNet::from_tensors(&model, &net.to_tensors().unwrap()).unwrap();
     assert_eq!(back, net);
-    assert!(PackNet::new(&model, 1.0).is_err());
+    assert!(net.clone().prune_stage(&model, 2, 1.0).is_err());
+}
+
+#[test]
+fn the_by_tasks_prune_rule_gives_every_task_the_same_share() {
+    let plan = StagePlan::paper(Suite::Goal); // 6 base tasks, then one per stage
+    let rule = Prune::Rule(PruneRule::ByTasks);
+    let fractions: Vec<f64> = (1..=plan.len()).map(|s| rule.fraction(&plan, s)).collect();
+    let want = [0.4, 0.75, 2.0 / 3.0, 0.5, 0.0];
+    assert!(fractions.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-12), "{fractions:?}");
+    // Kept shares of the whole network: 6/10, then 1/10 per task.
+    let mut free = 1.0;
+    for (s, f) in fractions.iter().enumerate() {
+        let kept = free * (1.0 - f);
+        let tasks = plan.stages[s].len() as f64;
+        assert!((kept - tasks / 10.0).abs() < 1e-12, "stage {}: keeps {kept}", s + 1);
+        free -= kept;
+    }
+    assert_eq!(Prune::Fraction(0.3).fraction(&plan, 4), 0.3);
+    // The plan's JSON: a number or the rule's name, both ways.
+    for p in [rule, Prune::Fraction(0.75)] {
+        let json = serde_json::to_string(&p).unwrap();
+        assert_eq!(serde_json::from_str::<Prune>(&json).unwrap(), p, "{json}");
+        assert_eq!(p.to_string().parse::<Prune>().unwrap(), p);
+    }
+    assert_eq!(serde_json::to_string(&rule).unwrap(), "\"by-tasks\"");
+    assert!("1.0".parse::<Prune>().is_err() && "tasks".parse::<Prune>().is_err());
 }
 
 #[test]

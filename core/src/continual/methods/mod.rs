@@ -42,7 +42,7 @@ impl Strategy {
             })),
             Strategy::PackNet => Box::new(PackNetMethod::new(match &saved {
                 Some(t) => PackNet::from_tensors(model, t)?,
-                None => PackNet::new(model, config.packnet.prune)?,
+                None => PackNet::new(model)?,
             })),
             Strategy::Er => Box::new(ExperienceReplay),
             Strategy::Rar => Box::new(RolloutReplay),

@@ -97,7 +97,8 @@ impl PackNetMethod {
         };
         let before = self.own_success(&model, false, ctx)?;
         let l0 = self.own_loss(&model, false, &probe, stage)?;
-        let report = self.net.prune_stage(&model, (stage - 1) as u8)?;
+        let fraction = ctx.config.packnet.prune.fraction(&ctx.config.plan, stage);
+        let report = self.net.prune_stage(&model, (stage - 1) as u8, fraction)?;
         let pruned = self.own_success(&model, true, ctx)?;
         let l1 = self.own_loss(&model, true, &probe, stage)?;
         let (model, train) = self.retrain(model, &data, ctx)?;

@@ -26,7 +26,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use clap::Args;
 use regen_core::continual::{
-    ContinualConfig, Preset, ReplayMix, StagePlan, Strategy, UnitCosts, estimate, human_duration,
+    ContinualConfig, Preset, Prune, ReplayMix, StagePlan, Strategy, UnitCosts, estimate, human_duration,
 };
 use regen_core::data::Episode;
 use regen_core::eval::{EvalReport, evaluate_blocking};
@@ -103,10 +103,10 @@ pub struct ContinualArgs {
     /// the paper's fixed-horizon ablation).
     #[arg(long, default_value = "value")]
     termination: Termination,
-    /// PackNet: fraction of a stage's free weights pruned after the stage (0 to <1; default: the
-    /// preset's).
+    /// PackNet: fraction of a stage's free weights pruned after the stage (0 to <1), or
+    /// `by-tasks` (each stage keeps a share in proportion to its tasks; default: the preset's).
     #[arg(long, value_parser = parse_prune)]
-    prune: Option<f64>,
+    prune: Option<Prune>,
     /// PackNet: re-training steps of the kept weights after each pruning (0: none; default: the
     /// preset's).
     #[arg(long)]
@@ -161,12 +161,9 @@ fn parse_lr(s: &str) -> Result<f64, String> {
     }
 }
 
-/// `--prune`: a fraction in [0, 1).
-fn parse_prune(s: &str) -> Result<f64, String> {
-    match s.parse::<f64>() {
-        Ok(v) if (0.0..1.0).contains(&v) => Ok(v),
-        _ => Err(format!("`{s}` is not a prune fraction in [0, 1)")),
-    }
+/// `--prune`: `by-tasks` or a fraction in [0, 1).
+fn parse_prune(s: &str) -> Result<Prune, String> {
+    s.parse::<Prune>().map_err(|e| e.to_string())
 }
 
 /// `--replay-fraction`: `union` or a fraction in [0, 1].
