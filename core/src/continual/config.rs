@@ -302,7 +302,7 @@ impl ContinualConfig {
             },
             ewc: EwcConfig { fisher_samples: fisher, ..EwcConfig::default() },
             lora: LoraConfig::default(),
-            packnet: PackNetConfig { prune: Prune::Fraction(0.75), retrain, check_trials: check },
+            packnet: PackNetConfig { prune: Prune::Rule(PruneRule::ByTasks), retrain, check_trials: check },
             seed: 0,
         }
     }
