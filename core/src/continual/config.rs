@@ -219,6 +219,9 @@ pub struct PackNetConfig {
     pub prune: Prune,
     /// Re-training steps of the kept entries after each pruning.
     pub retrain: usize,
+    /// Peak learning rate of the re-training (`None`: the stage's fine-tuning rate).
+    #[serde(default)]
+    pub retrain_lr: Option<f64>,
     /// Test trials per task of the stage's own tasks before pruning, after it and after
     /// re-training ([`super::PruneCheck`]; 0: not measured).
     pub check_trials: usize,
@@ -302,7 +305,12 @@ impl ContinualConfig {
             },
             ewc: EwcConfig { fisher_samples: fisher, ..EwcConfig::default() },
             lora: LoraConfig::default(),
-            packnet: PackNetConfig { prune: Prune::Rule(PruneRule::ByTasks), retrain, check_trials: check },
+            packnet: PackNetConfig {
+                prune: Prune::Rule(PruneRule::ByTasks),
+                retrain,
+                retrain_lr: None,
+                check_trials: check,
+            },
             seed: 0,
         }
     }
@@ -335,6 +343,12 @@ impl ContinualConfig {
         }
         crate::wam::InferenceDefaults { exec_horizon: e.exec_horizon, temperature: e.temperature }
             .validate()?;
+        if self.packnet.retrain_lr.is_some_and(|lr| !(lr.is_finite() && lr > 0.0)) {
+            return bad(format!(
+                "the PackNet re-training rate {:?} must be positive",
+                self.packnet.retrain_lr
+            ));
+        }
         if matches!(self.packnet.prune, Prune::Fraction(f) if !(0.0..1.0).contains(&f)) {
             return bad(format!("the PackNet prune fraction {} must be in [0, 1)", self.packnet.prune));
         }

@@ -21,7 +21,7 @@ fn config() -> ContinualConfig {
     c.replay.per_task = 1;
     c.generate = GenerateConfig::default();
     c.ewc = EwcConfig { fisher_samples: 4, ..EwcConfig::default() };
-    c.packnet = PackNetConfig { prune: Prune::Fraction(0.5), retrain: 2, check_trials: 1 };
+    c.packnet = PackNetConfig { prune: Prune::Fraction(0.5), retrain: 2, retrain_lr: None, check_trials: 1 };
     c.seed = 3;
     c.validate().unwrap();
     c
@@ -157,7 +157,8 @@ fn packnet_retraining_recovers_what_pruning_cost() {
     // kept entries brings it back most of the way.
     let demos = demos();
     let mut cfg = config();
-    cfg.packnet = PackNetConfig { prune: Prune::Fraction(0.5), retrain: 60, check_trials: 0 };
+    cfg.packnet =
+        PackNetConfig { prune: Prune::Fraction(0.5), retrain: 60, retrain_lr: None, check_trials: 0 };
     cfg.finetune.lr = 3e-3;
     let mut model = tiny_model(&demos.iter().collect::<Vec<_>>());
     let own: Vec<&Episode> = demos.iter().filter(|e| e.meta.task < 2).collect();

@@ -47,7 +47,8 @@ impl PackNetMethod {
             return Ok((model, None));
         }
         let hook = self.net.retrain_hook(&model, owner)?;
-        let mut trainer = Trainer::new(model, c.train_config(c.packnet.retrain, c.finetune.lr))?;
+        let lr = c.packnet.retrain_lr.unwrap_or(c.finetune.lr);
+        let mut trainer = Trainer::new(model, c.train_config(c.packnet.retrain, lr))?;
         trainer.set_hook(Box::new(hook));
         let rec = ctx.train(&mut trainer, data, c.packnet.retrain)?;
         Ok((trainer.into_model(), Some(rec)))

@@ -111,6 +111,9 @@ pub struct ContinualArgs {
     /// preset's).
     #[arg(long)]
     retrain: Option<usize>,
+    /// PackNet: peak learning rate of the re-training (default: the stage's fine-tuning rate).
+    #[arg(long, value_parser = parse_lr)]
+    retrain_lr: Option<f64>,
     /// PackNet: test trials per task of the stage's own tasks before pruning, after it and after
     /// re-training (0: only the loss probe; default: the preset's).
     #[arg(long)]
@@ -202,6 +205,7 @@ fn requested(a: &ContinualArgs, preset: Preset) -> anyhow::Result<Protocol> {
     let p = &mut c.packnet;
     p.prune = a.prune.unwrap_or(p.prune);
     p.retrain = a.retrain.unwrap_or(p.retrain);
+    p.retrain_lr = a.retrain_lr.or(p.retrain_lr);
     p.check_trials = a.prune_trials.unwrap_or(p.check_trials);
     c.demos_per_task = a.demos_per_task.unwrap_or(c.demos_per_task).min(regen_core::suites::TRAIN_INITS);
     let e = &mut c.eval;
