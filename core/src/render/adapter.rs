@@ -16,14 +16,55 @@ fn instance(backends: wgpu::Backends) -> wgpu::InstanceDescriptor {
     desc
 }
 
-/// Which graphics backends a [`super::Renderer`] may use.
+/// What a [`super::Renderer`] may draw with.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum BackendChoice {
-    /// The best one available (native: Vulkan/Metal/DX12, then GL; browser: WebGPU, then WebGL2).
+    /// Natively: a hardware GPU through wgpu when there is one, else the CPU engine (faster than
+    /// a software Vulkan or GL driver, and the same pixels on every machine); the `REGEN_RENDERER`
+    /// environment variable can override it. In the browser: wgpu on WebGPU, then WebGL2.
     #[default]
     Any,
-    /// GL only (in the browser: WebGL2).
+    /// wgpu on the best adapter, software ones (lavapipe, llvmpipe) included: Vulkan/Metal/DX12,
+    /// then GL natively; WebGPU, then WebGL2 in the browser.
+    Wgpu,
+    /// wgpu on GL only (in the browser: WebGL2).
     Gl,
+    /// The built-in CPU rasteriser: no graphics driver needed.
+    Cpu,
+}
+
+impl BackendChoice {
+    /// The choice `REGEN_RENDERER` names: `cpu`, `wgpu`, or `auto` / unset for
+    /// [`BackendChoice::Any`] (always `Any` in the browser).
+    pub fn from_env() -> crate::error::Result<BackendChoice> {
+        #[cfg(not(target_arch = "wasm32"))]
+        if let Ok(v) = std::env::var("REGEN_RENDERER") {
+            return BackendChoice::from_name(&v).ok_or_else(|| {
+                crate::error::Error::InvalidArgument(format!(
+                    "REGEN_RENDERER={v}: expected cpu, wgpu or auto"
+                ))
+            });
+        }
+        Ok(BackendChoice::Any)
+    }
+
+    /// The choice called `name`: `cpu`, `wgpu`, `gl`, or `auto` / empty for [`BackendChoice::Any`].
+    pub fn from_name(name: &str) -> Option<BackendChoice> {
+        match name.trim() {
+            "cpu" => Some(BackendChoice::Cpu),
+            "wgpu" => Some(BackendChoice::Wgpu),
+            "gl" => Some(BackendChoice::Gl),
+            "auto" | "" => Some(BackendChoice::Any),
+            _ => None,
+        }
+    }
+}
+
+/// A hardware adapter, if the machine has one (software ones, such as lavapipe, are skipped).
+#[cfg(not(target_arch = "wasm32"))]
+pub(crate) async fn hardware_adapter() -> Option<wgpu::Adapter> {
+    let adapter = native_adapter(BackendChoice::Wgpu).await.ok()?;
+    (adapter.get_info().device_type != wgpu::DeviceType::Cpu).then_some(adapter)
 }
 
 /// Vulkan (or Metal/DX12) first, GL only when those give nothing; `WGPU_BACKEND` overrides `Any`.
@@ -31,8 +72,8 @@ pub enum BackendChoice {
 pub(crate) async fn native_adapter(choice: BackendChoice) -> std::result::Result<wgpu::Adapter, String> {
     let tries = match (choice, wgpu::Backends::from_env()) {
         (BackendChoice::Gl, _) => vec![wgpu::Backends::GL],
-        (BackendChoice::Any, Some(b)) => vec![b],
-        (BackendChoice::Any, None) => vec![wgpu::Backends::PRIMARY, wgpu::Backends::SECONDARY],
+        (_, Some(b)) => vec![b],
+        (_, None) => vec![wgpu::Backends::PRIMARY, wgpu::Backends::SECONDARY],
     };
     let mut last = String::from("no backend enabled");
     for backends in tries {
@@ -59,7 +100,7 @@ pub(crate) async fn web_adapter(
         desc.backend_options.gl.fence_behavior = wgpu::GlFenceBehavior::AutoFinish;
         desc
     };
-    if choice == BackendChoice::Any {
+    if choice != BackendChoice::Gl {
         let first = web(wgpu::Backends::BROWSER_WEBGPU | wgpu::Backends::GL);
         let instance = wgpu::util::new_instance_with_webgpu_detection(first).await;
         for fallback in [false, true] {
@@ -82,4 +123,19 @@ pub(crate) async fn web_adapter(
         wgpu::RequestAdapterOptions { compatible_surface: Some(&surface), ..adapter_options(false) };
     let adapter = instance.request_adapter(&options).await.map_err(|e| e.to_string());
     (adapter, Some(surface))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::BackendChoice;
+
+    #[test]
+    fn renderer_names_parse() {
+        assert_eq!(BackendChoice::from_name("cpu"), Some(BackendChoice::Cpu));
+        assert_eq!(BackendChoice::from_name(" wgpu"), Some(BackendChoice::Wgpu));
+        assert_eq!(BackendChoice::from_name("gl"), Some(BackendChoice::Gl));
+        assert_eq!(BackendChoice::from_name(""), Some(BackendChoice::Any));
+        assert_eq!(BackendChoice::from_name("auto"), Some(BackendChoice::Any));
+        assert_eq!(BackendChoice::from_name("vulkan"), None);
+    }
 }

@@ -30,6 +30,10 @@ pub(crate) struct MeshRange {
     pub first_index: u32,
     /// Number of indices.
     pub index_count: u32,
+    /// First vertex in the vertex array (the mesh's indices are absolute: they start here).
+    pub first_vertex: u32,
+    /// Number of vertices.
+    pub vertex_count: u32,
 }
 
 /// Mesh id of the unit cube [-1, 1]^3.
@@ -118,9 +122,13 @@ impl MeshLibrary {
     /// Appends a mesh. Its indices are stored offset by the vertices before it (absolute), so a
     /// draw needs no base vertex: WebGL2 has none (wgpu's `DownlevelFlags::BASE_VERTEX`).
     fn push(&mut self, vertices: &[Vertex], indices: &[u32]) -> usize {
-        self.ranges
-            .push(MeshRange { first_index: self.indices.len() as u32, index_count: indices.len() as u32 });
         let base = self.vertices.len() as u32;
+        self.ranges.push(MeshRange {
+            first_index: self.indices.len() as u32,
+            index_count: indices.len() as u32,
+            first_vertex: base,
+            vertex_count: vertices.len() as u32,
+        });
         self.vertices.extend_from_slice(vertices);
         self.indices.extend(indices.iter().map(|i| i + base));
         self.ranges.len() - 1

@@ -21,12 +21,12 @@ struct VsOut {
     @location(1) @interpolate(flat) color: vec3<f32>,
 };
 
-const AMBIENT: f32 = 0.35;
-// Key light from above, slightly from the front-right; fill light from the other side, low.
-const KEY_DIR: vec3<f32> = vec3<f32>(0.3313, 0.2209, 0.9173);
-const KEY: f32 = 0.55;
-const FILL_DIR: vec3<f32> = vec3<f32>(-0.5872, -0.7179, 0.3737);
-const FILL: f32 = 0.25;
+// The lighting constants come from `shade.rs` (the CPU engine shades with the same numbers).
+const AMBIENT: f32 = {AMBIENT};
+const KEY_DIR: vec3<f32> = {KEY_DIR};
+const KEY: f32 = {KEY};
+const FILL_DIR: vec3<f32> = {FILL_DIR};
+const FILL: f32 = {FILL};
 
 @vertex
 fn vs_main(v: VsIn) -> VsOut {
