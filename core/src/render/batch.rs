@@ -113,6 +113,14 @@ fn instance(view_proj: Mat4, p: &Primitive, scale: Vec3) -> Instance {
     out
 }
 
+/// The parts of an [`Instance`], as the vertex shader reads them: the MVP matrix, the world normal
+/// matrix and the linear colour.
+pub(crate) fn instance_parts(inst: &Instance) -> (Mat4, Mat3, Vec3) {
+    let col = |k: usize| Vec3::new(inst[16 + 4 * k], inst[17 + 4 * k], inst[18 + 4 * k]);
+    let color = Vec3::new(inst[19], inst[23], inst[27]);
+    (Mat4::from_cols_slice(&inst[..16]), Mat3::from_cols(col(0), col(1), col(2)), color)
+}
+
 fn safe_recip(x: f32) -> f32 {
     if x > 1e-12 { 1.0 / x } else { 1e12 }
 }

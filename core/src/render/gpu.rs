@@ -31,7 +31,6 @@ pub(crate) struct Gpu {
     queue: wgpu::Queue,
     info: String,
     backend: wgpu::Backend,
-    software: bool,
     max_layers: u32,
     pipeline: wgpu::RenderPipeline,
     /// Vertices and indices of `meshes` already on the GPU.
@@ -78,7 +77,6 @@ impl Gpu {
     ) -> Result<Gpu> {
         let info = adapter.get_info();
         let backend = info.backend;
-        let software = info.device_type == wgpu::DeviceType::Cpu;
         // Browsers may hide the adapter's name (WebGPU does): then only the backend is shown.
         let info = if info.name.is_empty() {
             format!("({})", info.backend)
@@ -115,7 +113,6 @@ impl Gpu {
             pipeline,
             info,
             backend,
-            software,
             max_layers,
             uploaded: (0, 0),
             vertices: GrowBuffer::new("regen vertices", U::VERTEX | U::COPY_DST),
@@ -140,11 +137,6 @@ impl Gpu {
     /// The graphics backend, as wgpu names it.
     pub fn backend_name(&self) -> &'static str {
         self.backend.to_str()
-    }
-
-    /// Whether the adapter is a software rasteriser (lavapipe, llvmpipe, SwiftShader).
-    pub fn is_software(&self) -> bool {
-        self.software
     }
 
     /// Most views of `res` pixels drawn in one submission.

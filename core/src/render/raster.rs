@@ -2,10 +2,10 @@
 //! [`super::triangle`] on the CPU, one view per task (rayon). No graphics driver, no read-back, and
 //! the same pixels on every machine.
 
-use glam::{Mat3, Mat4, Vec3, Vec4};
+use glam::{Vec3, Vec4};
 use rayon::prelude::*;
 
-use super::batch::{Batch, Instance};
+use super::batch::{Batch, Instance, instance_parts};
 use super::mesh::MeshLibrary;
 use super::renderer::BACKGROUND;
 use super::shade::unorm8;
@@ -26,9 +26,7 @@ pub(crate) fn render(meshes: &MeshLibrary, batch: &Batch, views: usize, res: u32
                         draw_instance(target, scratch, meshes, draw.mesh, inst);
                     }
                 }
-                let mut data = Vec::new();
-                target.resolve(background, &mut data);
-                Image { width: res, height: res, data }
+                Image { width: res, height: res, data: target.resolve(background) }
             },
         )
         .collect()
@@ -42,10 +40,7 @@ fn draw_instance(
     mesh: usize,
     inst: &Instance,
 ) {
-    let mvp = Mat4::from_cols_slice(&inst[..16]);
-    let col = |k: usize| Vec3::new(inst[16 + 4 * k], inst[17 + 4 * k], inst[18 + 4 * k]);
-    let nrm = Mat3::from_cols(col(0), col(1), col(2));
-    let color = Vec3::new(inst[19], inst[23], inst[27]);
+    let (mvp, nrm, color) = instance_parts(inst);
     let range = meshes.ranges[mesh];
     let first = range.first_vertex as usize;
     scratch.clear();

@@ -60,7 +60,7 @@ impl Renderer {
             c => c,
         };
         let engine = match choice {
-            BackendChoice::Cpu => Engine::Cpu,
+            BackendChoice::Cpu => return Renderer::cpu(res),
             #[cfg(not(target_arch = "wasm32"))]
             BackendChoice::Any => match adapter::hardware_adapter().await {
                 Some(a) => Engine::Gpu(Box::new(Gpu::open(res, a).await?)),
@@ -68,13 +68,17 @@ impl Renderer {
             },
             c => Engine::Gpu(Box::new(Gpu::new(res, c).await?)),
         };
-        Ok(Renderer { res, engine, meshes: MeshLibrary::new(), batch: Batch::default() })
+        Ok(Renderer::on(res, engine))
     }
 
     /// A renderer on the CPU engine, which needs no graphics driver and cannot fail to start.
     pub fn cpu(res: u32) -> Result<Renderer> {
         check_res(res)?;
-        Ok(Renderer { res, engine: Engine::Cpu, meshes: MeshLibrary::new(), batch: Batch::default() })
+        Ok(Renderer::on(res, Engine::Cpu))
+    }
+
+    fn on(res: u32, engine: Engine) -> Renderer {
+        Renderer { res, engine, meshes: MeshLibrary::new(), batch: Batch::default() }
     }
 
     /// The image side, pixels.
@@ -96,14 +100,6 @@ impl Renderer {
         match &self.engine {
             Engine::Gpu(g) => g.backend_name(),
             Engine::Cpu => "cpu",
-        }
-    }
-
-    /// Whether the images are drawn in software: the CPU engine, or wgpu on a software adapter.
-    pub fn is_software(&self) -> bool {
-        match &self.engine {
-            Engine::Gpu(g) => g.is_software(),
-            Engine::Cpu => true,
         }
     }
 

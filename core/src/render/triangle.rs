@@ -109,15 +109,13 @@ impl Target {
     }
 
     /// The image: every covered pixel shaded, the rest `background` (RGB bytes, top row first).
-    pub fn resolve(&self, background: [u8; 3], out: &mut Vec<u8>) {
+    pub fn resolve(&self, background: [u8; 3]) -> Vec<u8> {
         let n = self.depth.len();
-        out.clear();
-        out.resize(3 * n, 0);
+        let mut out = vec![0; 3 * n];
         let [nx, ny, nz] = &self.normal;
         let mut lit = [[0u8; RESOLVE_CHUNK]; 3];
         for start in (0..n).step_by(RESOLVE_CHUNK) {
             let end = (start + RESOLVE_CHUNK).min(n);
-            let len = end - start;
             let mut s = [0f32; RESOLVE_CHUNK];
             for (((s, x), y), z) in
                 s.iter_mut().zip(&nx[start..end]).zip(&ny[start..end]).zip(&nz[start..end])
@@ -130,7 +128,7 @@ impl Target {
                 }
             }
             let px = out[3 * start..3 * end].chunks_exact_mut(3);
-            for (j, (p, d)) in px.zip(&self.depth[start..end]).enumerate().take(len) {
+            for (j, (p, d)) in px.zip(&self.depth[start..end]).enumerate() {
                 if *d < 1.0 {
                     p.copy_from_slice(&[lit[0][j], lit[1][j], lit[2][j]]);
                 } else {
@@ -138,6 +136,7 @@ impl Target {
                 }
             }
         }
+        out
     }
 
     /// Draw the triangle `v` in the flat linear colour `color`.
@@ -302,12 +301,6 @@ mod tests {
         t.depth.iter().map(|d| *d < 1.0).collect()
     }
 
-    fn image(t: &Target) -> Vec<u8> {
-        let mut out = Vec::new();
-        t.resolve([0, 0, 0], &mut out);
-        out
-    }
-
     #[test]
     fn two_triangles_sharing_an_edge_cover_each_pixel_once() {
         // A square split along its diagonal, corners on pixel centres' grid lines.
@@ -335,7 +328,7 @@ mod tests {
         t.draw([a, b, c], Vec3::new(1.0, 0.0, 0.0));
         let far = [at(0.0, 0.0, 0.6), at(0.0, 16.0, 0.6), at(16.0, 16.0, 0.6)];
         t.draw(far, Vec3::new(0.0, 1.0, 0.0));
-        let img = image(&t);
+        let img = t.resolve([0, 0, 0]);
         let px = &img[3 * (12 * RES + 3)..3 * (12 * RES + 3) + 3];
         assert!(px[0] > 0 && px[1] == 0, "the far triangle overwrote the near one: {px:?}");
         assert!((t.depth[12 * RES + 3] - 0.2).abs() < 1e-6);
