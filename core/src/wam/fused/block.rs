@@ -19,7 +19,8 @@ use candle_core::{CpuStorage, CustomOp3, Layout, Shape, Tensor};
 use rayon::prelude::*;
 
 use super::attention::{self, Dims};
-use super::pointwise::{gated_bwd, gated_in_place, silu_bwd_in_place, silu_in_place};
+use super::pointwise::{bias_gated, bias_silu, gated_bwd, silu_bwd_in_place};
+use super::scratch::{self, give, take};
 use super::strided::{View, matmul_parallel};
 use super::{Host, cpu_tensor, norm, slice};
 use crate::error::{Error, Result};
@@ -76,7 +77,7 @@ impl Packing {
 }
 
 /// The activations the backward pass reads (`probs`: every head's attention probabilities, or
-/// empty when the forward pass did not keep them).
+/// empty when the forward pass did not keep them), handed back to [`scratch`] when dropped.
 struct Saved {
     y1: Vec<f32>,
     qkv: Vec<f32>,
@@ -88,6 +89,15 @@ struct Saved {
     h: Vec<f32>,
     u: Vec<f32>,
     o: Vec<f32>,
+}
+
+impl Drop for Saved {
+    fn drop(&mut self) {
+        let Saved { y1, qkv, probs, att, p, x2, y2, h, u, o } = self;
+        for v in [y1, qkv, probs, att, p, x2, y2, h, u, o] {
+            give(std::mem::take(v));
+        }
+    }
 }
 
 struct BlockOp {
@@ -128,23 +138,30 @@ pub fn block(
     Ok(x.contiguous()?.apply_op3(&m.contiguous()?, &params.contiguous()?, op)?)
 }
 
-/// `out[R, n] = x[R, k] W[n, k]^T + bias[n]` (one GEMM over all rows).
-fn linear(x: &[f32], k: usize, w: &[f32], bias: &[f32]) -> Vec<f32> {
-    let (rows, n) = (x.len() / k, bias.len());
-    let mut out = bias.repeat(rows);
-    matmul_parallel(&mut out, 0, n, View::rows(x, 0, rows, k, k), View::rows(w, 0, n, k, k).t(), 1.0, true);
+/// `out[R, n] = x[R, k] W[n, k]^T (+ bias[n])` (one GEMM over all rows). Without a bias the
+/// caller adds it in the next element-wise pass ([`bias_gated`], [`bias_silu`]).
+fn linear(x: &[f32], k: usize, w: &[f32], n: usize, bias: Option<&[f32]>) -> Vec<f32> {
+    let rows = x.len() / k;
+    let mut out = take(rows * n);
+    if let Some(bias) = bias {
+        out.chunks_exact_mut(n).for_each(|row| row.copy_from_slice(bias));
+    }
+    let (xv, wv) = (View::rows(x, 0, rows, k, k), View::rows(w, 0, n, k, k).t());
+    matmul_parallel(&mut out, 0, n, xv, wv, 1.0, bias.is_some());
     out
 }
 
 /// The backward pass of [`linear`] for output gradient `g` `[R, n]`: returns `dx = g W`, writes
-/// `dw = g^T x` and `dbias = colsum(g)` into `dwb` (the weight's then the bias's gradient).
+/// `dw = g^T x` and `dbias = colsum(g)` into `dwb` (the weight's then the bias's gradient; its
+/// previous contents do not matter).
 fn linear_bwd(x: &[f32], k: usize, w: &[f32], g: &[f32], n: usize, dwb: &mut [f32]) -> Vec<f32> {
     let rows = x.len() / k;
     let (dw, db) = dwb.split_at_mut(n * k);
     let gv = View::rows(g, 0, rows, n, n);
-    let mut dx = vec![0f32; rows * k];
+    let mut dx = take(rows * k);
     matmul_parallel(&mut dx, 0, k, gv, View::rows(w, 0, n, k, k), 1.0, false);
     matmul_parallel(dw, 0, k, gv.t(), View::rows(x, 0, rows, k, k), 1.0, false);
+    db.fill(0.0);
     for row in g.chunks_exact(n) {
         for (o, v) in db.iter_mut().zip(row) {
             *o += v;
@@ -160,7 +177,7 @@ fn mrow(m: &[f32], d: usize, b: usize, r: usize) -> &[f32] {
 
 impl BlockOp {
     /// The block's output, and with `train` the activations a backward pass needs (without it,
-    /// buffers are reused in place as soon as they are dead).
+    /// every intermediate buffer goes back to [`scratch`] at the end).
     fn forward(&self, x: &[f32], m: &[f32], w: &[f32], train: bool) -> (Vec<f32>, Option<Saved>) {
         let BlockShape { d, heads, mlp } = self.shape;
         let pk = Packing::new(self.shape);
@@ -173,20 +190,20 @@ impl BlockOp {
                 .enumerate()
                 .for_each(|(b, (o, x))| norm::forward_rows(x, mrow(m, d, b, r), mrow(m, d, b, r + 1), eps, o))
         };
-        // `y = x + y * gate` (gate: adaLN row `r`), in place.
-        let gate_into = |x: &[f32], r: usize, y: &mut [f32]| {
-            y.par_chunks_mut(sd)
-                .zip(x.par_chunks(sd))
+        // `y += bias`, then `out = x + y * gate` (gate: adaLN row `r`).
+        let gate_into = |x: &[f32], bias: &[f32], r: usize, y: &mut [f32], out: &mut [f32]| {
+            out.par_chunks_mut(sd)
+                .zip(y.par_chunks_mut(sd).zip(x.par_chunks(sd)))
                 .enumerate()
-                .for_each(|(b, (y, x))| gated_in_place(x, mrow(m, d, b, r), y))
+                .for_each(|(b, (o, (y, x)))| bias_gated(x, bias, mrow(m, d, b, r), y, o))
         };
-        let mut y1 = vec![0f32; rows * d];
+        let mut y1 = take(rows * d);
         norm_into(x, 0, &mut y1);
-        let qkv = linear(&y1, d, &w[pk.qkv], &w[pk.qkv_b]);
+        let qkv = linear(&y1, d, &w[pk.qkv], 3 * d, Some(&w[pk.qkv_b]));
         let dims = Dims::new(s, d, heads);
-        let mut att = vec![0f32; rows * d];
+        let mut att = take(rows * d);
         let ss = heads * s * s;
-        let mut probs = vec![0f32; if train { rows / s * ss } else { 0 }];
+        let mut probs = take(if train { rows / s * ss } else { 0 });
         if train {
             att.par_chunks_mut(sd)
                 .zip(qkv.par_chunks(3 * sd).zip(probs.par_chunks_mut(ss)))
@@ -196,20 +213,21 @@ impl BlockOp {
                 .zip(qkv.par_chunks(3 * sd))
                 .for_each(|(o, q)| attention::forward_sample(dims, q, o, None));
         }
-        // Each step below either keeps its input for the backward pass (`train`) or overwrites it.
-        let p = linear(&att, d, &w[pk.proj], &w[pk.proj_b]);
-        let (p, mut x2) = if train { (p.clone(), p) } else { (Vec::new(), p) };
-        gate_into(x, 2, &mut x2);
-        let (y1, mut y2) = if train { (y1, vec![0f32; rows * d]) } else { (Vec::new(), y1) };
+        let mut p = linear(&att, d, &w[pk.proj], d, None);
+        let mut x2 = take(rows * d);
+        gate_into(x, &w[pk.proj_b], 2, &mut p, &mut x2);
+        let mut y2 = take(rows * d);
         norm_into(&x2, 3, &mut y2);
-        let h = linear(&y2, d, &w[pk.fc1], &w[pk.fc1_b]);
-        let (h, mut u) = if train { (h.clone(), h) } else { (Vec::new(), h) };
-        u.par_chunks_mut(s * mlp).for_each(silu_in_place);
-        let o = linear(&u, mlp, &w[pk.fc2], &w[pk.fc2_b]);
-        let (o, mut out) = if train { (o.clone(), o) } else { (Vec::new(), o) };
-        gate_into(&x2, 5, &mut out);
-        let saved = train.then_some(Saved { y1, qkv, probs, att, p, x2, y2, h, u, o });
-        (out, saved)
+        let mut h = linear(&y2, d, &w[pk.fc1], mlp, None);
+        let mut u = take(rows * mlp);
+        let fc1_b = &w[pk.fc1_b];
+        u.par_chunks_mut(s * mlp).zip(h.par_chunks_mut(s * mlp)).for_each(|(u, h)| bias_silu(fc1_b, h, u));
+        let mut o = linear(&u, mlp, &w[pk.fc2], d, None);
+        let mut out = take(rows * d);
+        gate_into(&x2, &w[pk.fc2_b], 5, &mut o, &mut out);
+        // Dropped without `train`, the activations go back to the pool.
+        let saved = Saved { y1, qkv, probs, att, p, x2, y2, h, u, o };
+        (out, train.then_some(saved))
     }
 
     /// Gradients of the input, the adaLN rows and the packed parameters for output gradient `g`.
@@ -228,24 +246,25 @@ impl BlockOp {
         let s = rows / nb;
         let sd = s * d;
         let eps = self.eps;
-        let mut dw = vec![0f32; pk.len()];
+        // Every part of `dw` is written whole by `linear_bwd`; `dm` accumulates over samples.
+        let mut dw = take(pk.len());
         let mut dm = vec![0f32; m.len()];
 
         // out = x2 + o * gate2.
-        let mut d_o = vec![0f32; rows * d];
+        let mut d_o = take(rows * d);
         d_o.par_chunks_mut(sd)
             .zip(dm.par_chunks_mut(6 * d))
             .zip(sv.o.par_chunks(sd).zip(g.par_chunks(sd)))
             .enumerate()
             .for_each(|(b, ((d_o, dm), (o, g)))| gated_bwd(o, mrow(m, d, b, 5), g, d_o, &mut dm[5 * d..]));
         let mut du = linear_bwd(&sv.u, mlp, &w[pk.fc2.clone()], &d_o, d, &mut dw[pk.fc2.start..pk.fc2_b.end]);
-        drop(d_o);
+        give(d_o);
         // u = silu(h).
         du.par_chunks_mut(s * mlp).zip(sv.h.par_chunks(s * mlp)).for_each(|(du, h)| silu_bwd_in_place(h, du));
         let dy2 = linear_bwd(&sv.y2, d, &w[pk.fc1.clone()], &du, mlp, &mut dw[pk.fc1.start..pk.fc1_b.end]);
-        drop(du);
+        give(du);
         // y2 = ln(x2) * (1 + scale2) + shift2; x2 also feeds the output directly.
-        let mut dx2 = vec![0f32; rows * d];
+        let mut dx2 = take(rows * d);
         dx2.par_chunks_mut(sd)
             .zip(dm.par_chunks_mut(6 * d))
             .zip(sv.x2.par_chunks(sd).zip(dy2.par_chunks(sd).zip(g.par_chunks(sd))))
@@ -257,18 +276,18 @@ impl BlockOp {
                     *a += g;
                 }
             });
-        drop(dy2);
+        give(dy2);
         // x2 = x + p * gate1.
-        let mut dp = vec![0f32; rows * d];
+        let mut dp = take(rows * d);
         dp.par_chunks_mut(sd)
             .zip(dm.par_chunks_mut(6 * d))
             .zip(sv.p.par_chunks(sd).zip(dx2.par_chunks(sd)))
             .enumerate()
             .for_each(|(b, ((dp, dm), (p, g)))| gated_bwd(p, mrow(m, d, b, 2), g, dp, &mut dm[2 * d..3 * d]));
         let datt = linear_bwd(&sv.att, d, &w[pk.proj.clone()], &dp, d, &mut dw[pk.proj.start..pk.proj_b.end]);
-        drop(dp);
+        give(dp);
         let dims = Dims::new(s, d, heads);
-        let mut dqkv = vec![0f32; rows * 3 * d];
+        let mut dqkv = take(rows * 3 * d);
         let ss = heads * s * s;
         if sv.probs.is_empty() {
             dqkv.par_chunks_mut(3 * sd)
@@ -279,12 +298,12 @@ impl BlockOp {
                 .zip(sv.qkv.par_chunks(3 * sd).zip(datt.par_chunks(sd)).zip(sv.probs.par_chunks(ss)))
                 .for_each(|(dq, ((q, ga), p))| attention::backward_sample(dims, q, ga, dq, Some(p)));
         }
-        drop(datt);
+        give(datt);
         let dy1 =
             linear_bwd(&sv.y1, d, &w[pk.qkv.clone()], &dqkv, 3 * d, &mut dw[pk.qkv.start..pk.qkv_b.end]);
-        drop(dqkv);
+        give(dqkv);
         // y1 = ln(x) * (1 + scale1) + shift1; x also feeds x2 directly.
-        let mut dx = vec![0f32; rows * d];
+        let mut dx = take(rows * d);
         dx.par_chunks_mut(sd)
             .zip(dm.par_chunks_mut(6 * d))
             .zip(x.par_chunks(sd).zip(dy1.par_chunks(sd).zip(dx2.par_chunks(sd))))
@@ -296,6 +315,7 @@ impl BlockOp {
                     *a += g;
                 }
             });
+        scratch::give_all([dy1, dx2]);
         (dx, dm, dw)
     }
 }

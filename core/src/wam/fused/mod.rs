@@ -15,6 +15,9 @@
 //! composed forms ([`super::dit::Dit::set_fused`]), which is how the tests compare the two end to
 //! end.
 //!
+//! Activation-sized buffers of the fused block are recycled through [`scratch`] rather than
+//! zero-filled afresh at every step.
+//!
 //! The only `unsafe` code is the bounds-checked GEMM entry in `strided.rs`, the AVX2 dispatch and
 //! the vector load of `lanes.rs`.
 
@@ -31,6 +34,7 @@ mod norm;
 #[cfg(any(test, all(target_arch = "wasm32", target_feature = "simd128")))]
 mod packed;
 mod pointwise;
+mod scratch;
 mod strided;
 
 use candle_core::{CpuStorage, Layout, Storage, StorageRef, Tensor};

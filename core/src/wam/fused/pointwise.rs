@@ -23,6 +23,36 @@ avx2_dispatch! {
 }
 
 avx2_dispatch! {
+    /// A linear layer's bias, then the gated residual, over rows of width `gate.len()`:
+    /// `y += bias`, then `out = x + y * gate` (`y` keeps the biased output for a backward pass).
+    pub(super) fn bias_gated(x: &[f32], bias: &[f32], gate: &[f32], y: &mut [f32], out: &mut [f32]) {
+        let d = gate.len();
+        for ((o, y), x) in out.chunks_exact_mut(d).zip(y.chunks_exact_mut(d)).zip(x.chunks_exact(d)) {
+            for (((o, y), x), (b, g)) in o.iter_mut().zip(y.iter_mut()).zip(x).zip(bias.iter().zip(gate)) {
+                let v = *y + b;
+                *y = v;
+                *o = x + v * g;
+            }
+        }
+    }
+}
+
+avx2_dispatch! {
+    /// A linear layer's bias, then SiLU, over rows of width `bias.len()`: `h += bias`, then
+    /// `u = silu(h)` (`h` keeps the pre-activation for a backward pass).
+    pub(super) fn bias_silu(bias: &[f32], h: &mut [f32], u: &mut [f32]) {
+        let n = bias.len();
+        for (u, h) in u.chunks_exact_mut(n).zip(h.chunks_exact_mut(n)) {
+            for ((u, h), b) in u.iter_mut().zip(h.iter_mut()).zip(bias) {
+                let v = *h + b;
+                *h = v;
+                *u = v * math::sigmoid(v);
+            }
+        }
+    }
+}
+
+avx2_dispatch! {
     /// For `out = x + y * gate` with output gradient `g`: `dy = g * gate`,
     /// `dgate += sum_rows(g * y)`.
     pub(super) fn gated_bwd(y: &[f32], gate: &[f32], g: &[f32], dy: &mut [f32], dgate: &mut [f32]) {
