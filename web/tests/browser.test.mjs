@@ -135,6 +135,35 @@ test('WebGPU is tried on the simd128 fallback module, and the page reports what 
   await page.close();
 });
 
+test('several replays at once, one worker each: replay 0 is the single run, the others start from the next inits', async () => {
+  const [page, demo] = await runPage({ ...RUN, backend: 'webgl2', chains: '2' });
+  const rates = demo.chains.map((c) => c.imaginedStepsPerS.toFixed(2));
+  console.log(`2 replays: ${demo.chainsImaginedStepsPerS.toFixed(2)} imagined steps/s together (each: ${rates.join(', ')}); ` +
+    `inits ${demo.chains.map((c) => c.init).join(', ')}, steps ${demo.chains.map((c) => c.steps).join(', ')}`);
+  checkRun(demo);
+  assert.equal(demo.chains.length, 2);
+  assert.deepEqual(demo.chains.map((c) => c.init), [0, 1]);
+  for (const c of demo.chains) {
+    assert.equal(c.state, 'done');
+    assert.ok(c.steps > H && c.firstActions.length === H, `replay from init ${c.init}: ${c.steps} steps`);
+    assert.equal(typeof c.success, 'boolean');
+  }
+  assert.ok(demo.chainsImaginedStepsPerS > 0);
+  const diff = (a, b) => Math.max(...a.flatMap((row, t) => row.map((v, k) => Math.abs(v - b[t][k]))));
+  // Replay 0 is what the page imagines alone (same module, backend, init and noise).
+  assert.deepEqual(demo.chains[0].firstActions, demo.firstActions);
+  if (firstBlock) {
+    const worst = diff(demo.chains[0].firstActions, firstBlock);
+    assert.ok(worst <= 1e-6, `replay 0 differs from the single run by ${worst}`);
+  }
+  // Replay 1 starts from another initial state, so it imagines other actions.
+  const apart = diff(demo.chains[1].firstActions, demo.chains[0].firstActions);
+  assert.ok(apart > 1e-4, `replays from inits 0 and 1 agree to ${apart}`);
+  const items = await page.locator('#chainList li').count();
+  assert.equal(items, 2, 'the page lists both replays');
+  await page.close();
+});
+
 test('a model picked with "load your own model" runs after a click', async () => {
   const page = await browser.newPage();
   const errors = [];

@@ -1,5 +1,8 @@
 // The page: pickers, two panels on one scrubber, the value and PSNR curves, the status line.
 // All computing happens in worker.js; the page only draws. Scripts read window.regenDemo.
+// Several replays ("Replays" > 1) run at once, one worker each (wasm has no threads here, so this
+// is how the page uses more than one core): replay k starts from init + k; the panels show
+// replay 0, and #chainList lists every replay's outcome.
 
 const $ = (id) => document.getElementById(id);
 const params = new URLSearchParams(location.search);
@@ -9,6 +12,7 @@ const demo = {
   state: 'loading', error: null, backend: null, simd: null, wasm: null, steps: 0, values: [], stop: null,
   grounded: null, imaginedStepsPerS: null, firstBlockSeconds: null, firstBlockSinceLoad: null,
   firstActions: null, seedSeconds: null, groundedStepsPerS: null,
+  chains: [], chainsImaginedStepsPerS: null,
 };
 window.regenDemo = demo;
 
@@ -23,9 +27,38 @@ let playing = null;
 let runStarted = 0;
 let mcapWanted = null;
 
-const worker = new Worker(new URL('./worker.js', import.meta.url), { type: 'module' });
+const MAX_CHAINS = 8;
+const INITS = 50; // initial states per task (the Init input's range)
+let initMsg = null;
+
+// A worker and what it has loaded; `once(type)` resolves on its next message of that type.
+function spawn(label, onmessage) {
+  const w = new Worker(new URL('./worker.js', import.meta.url), { type: 'module' });
+  const wrap = { w, loadedKey: null, waiters: [] };
+  wrap.once = (type) => new Promise((resolve) => wrap.waiters.push({ type, resolve }));
+  w.onerror = (e) => setState('error', `${label}: ${e.message || 'failed'}`);
+  w.onmessage = (e) => {
+    const msg = e.data;
+    const ready = wrap.waiters.filter((x) => x.type === msg.type);
+    wrap.waiters = wrap.waiters.filter((x) => x.type !== msg.type);
+    ready.forEach((x) => x.resolve(msg));
+    onmessage(msg);
+  };
+  return wrap;
+}
+
+const main0 = spawn('worker', (msg) => onMain(msg));
+const worker = main0.w;
 const call = (msg, transfer = []) => worker.postMessage(msg, transfer);
-worker.onerror = (e) => setState('error', `worker: ${e.message || 'failed'}`);
+const extra = []; // the workers of replays 1.. (made on first use)
+
+function extraWorker(i) {
+  if (!extra[i]) {
+    extra[i] = spawn(`replay ${i + 1}'s worker`, (msg) => onChain(i + 1, msg));
+    extra[i].w.postMessage(initMsg);
+  }
+  return extra[i];
+}
 
 function setState(state, error = null) {
   demo.state = state;
@@ -42,6 +75,9 @@ function statusLine(extra = '') {
   if (demo.simd !== null) parts.push(`SIMD: ${demo.simd ? 'on' : 'off'}`);
   if (demo.wasm) parts.push(`wasm: ${demo.wasm}`);
   if (demo.imaginedStepsPerS) parts.push(`imagined ${demo.imaginedStepsPerS.toFixed(2)} steps/s`);
+  if (demo.chainsImaginedStepsPerS) {
+    parts.push(`${demo.chains.length} replays together: ${demo.chainsImaginedStepsPerS.toFixed(2)} imagined steps/s`);
+  }
   if (demo.groundedStepsPerS) parts.push(`grounded ${demo.groundedStepsPerS.toFixed(0)} steps/s`);
   if (demo.error) parts.push(`error: ${demo.error}`);
   if (extra) parts.push(extra);
@@ -189,26 +225,99 @@ function togglePlay() {
 // --- running -------------------------------------------------------------------------------
 function modelKey(m) { return m === ownModel ? `own:${m.name}` : m.name; }
 
-function start() {
+function loadMsg(m) {
+  if (m === ownModel) return { type: 'load', name: m.name, files: { weights: m.weights.slice(0), json: m.json } };
+  return { type: 'load', name: m.name, weights: m.weights, config: m.config };
+}
+
+function chainCount() {
+  const n = Math.floor(Number($('chains').value));
+  return Number.isFinite(n) ? Math.min(Math.max(n, 1), MAX_CHAINS) : 1;
+}
+
+// Loads the model where it is missing, then starts every replay at once (so that the replays'
+// imagination overlaps and their summed rate means something).
+async function start() {
   const m = currentModel();
   if (!m) { setState('error', 'no model for this suite'); return; }
   imagined = []; groundedFrames = []; psnrPerStep = [];
+  const s = settings();
+  const n = chainCount();
   Object.assign(demo, { steps: 0, values: [], stop: null, grounded: null, imaginedStepsPerS: null,
-    firstBlockSeconds: null, firstActions: null, seedSeconds: null, groundedStepsPerS: null });
+    firstBlockSeconds: null, firstActions: null, seedSeconds: null, groundedStepsPerS: null,
+    chainsImaginedStepsPerS: null,
+    chains: Array.from({ length: n }, (_, k) => ({ init: (s.init + k) % INITS, state: 'running', steps: 0,
+      stop: null, imaginedStepsPerS: null, success: null, firstActions: null, startedAt: null, imaginedAt: null })) });
   $('badgeImagined').textContent = ''; $('badgeGrounded').textContent = '';
   $('badgeImagined').className = 'badge'; $('badgeGrounded').className = 'badge';
   setState('running');
+  drawChains();
   runStarted = performance.now();
-  if (loadedKey !== modelKey(m)) {
-    if (m === ownModel) call({ type: 'load', name: m.name, files: { weights: m.weights.slice(0), json: m.json } });
-    else call({ type: 'load', name: m.name, weights: m.weights, config: m.config });
-    loadedKey = modelKey(m);
-  }
-  call({ type: 'run', settings: settings() });
+  const workers = [main0, ...Array.from({ length: n - 1 }, (_, i) => extraWorker(i))];
+  const key = modelKey(m);
+  await Promise.all(workers.map((x) => {
+    if (x.loadedKey === key) return null;
+    x.loadedKey = key;
+    const loaded = x.once('loaded');
+    x.w.postMessage(loadMsg(m));
+    return loaded;
+  }));
+  loadedKey = key;
+  if (demo.state !== 'running') return; // an error while loading
+  runStarted = performance.now();
+  workers.forEach((x, k) => x.w.postMessage({ type: 'run', settings: { ...s, init: demo.chains[k].init } }));
 }
 
-worker.onmessage = (e) => {
-  const msg = e.data;
+// What every replay's worker reports, replay 0's included.
+function onChain(k, msg) {
+  const c = demo.chains[k];
+  if (!c) { if (msg.type === 'error') setState('error', `replay ${k}: ${msg.error}`); return; }
+  switch (msg.type) {
+    case 'seeded': c.startedAt = performance.now(); break;
+    case 'imagined':
+      c.imaginedAt = performance.now(); c.steps = msg.status.steps; c.stop = msg.status.stop;
+      c.firstActions = msg.status.firstActions;
+      c.imaginedStepsPerS = msg.status.steps / Math.max(msg.genSeconds, 1e-9);
+      break;
+    case 'grounded': c.success = msg.grounded.success; break;
+    case 'done': c.state = 'done'; break;
+    case 'cancelled': c.state = 'cancelled'; break;
+    case 'error': if (k > 0) setState('error', `replay ${k}: ${msg.error}`); return;
+    default: return;
+  }
+  drawChains();
+  if (['done', 'cancelled'].includes(msg.type)) finish();
+}
+
+// Once every replay has ended: their summed rate over the span from the first one's start of
+// imagination to the last one's end, and the page's state.
+function finish() {
+  const cs = demo.chains;
+  if (cs.some((c) => c.state === 'running')) return;
+  if (cs.some((c) => c.state === 'cancelled')) { setState('ready'); return; }
+  if (cs.length > 1) {
+    const t0 = Math.min(...cs.map((c) => c.startedAt));
+    const t1 = Math.max(...cs.map((c) => c.imaginedAt));
+    demo.chainsImaginedStepsPerS = cs.reduce((a, c) => a + c.steps, 0) / Math.max((t1 - t0) / 1000, 1e-9);
+  }
+  setState('done');
+}
+
+function drawChains() {
+  const list = $('chainList');
+  list.innerHTML = '';
+  if (demo.chains.length < 2) return;
+  for (const c of demo.chains) {
+    const li = document.createElement('li');
+    const parts = [`init ${c.init}`, c.state];
+    if (c.imaginedAt) parts.push(`${c.steps} steps, ${c.stop === 'value' ? 'value stop' : 'T_max'}, ${c.imaginedStepsPerS.toFixed(2)} steps/s`);
+    if (c.success !== null) parts.push(c.success ? 'grounded: success' : 'grounded: no success');
+    li.textContent = parts.join(' · ');
+    list.appendChild(li);
+  }
+}
+
+function onMain(msg) {
   switch (msg.type) {
     case 'catalog': index = msg.catalog; setupPickers(); break;
     case 'ready':
@@ -251,10 +360,9 @@ worker.onmessage = (e) => {
       const ib = $('badgeImagined');
       ib.textContent = demo.stop === 'value' ? `imagined: value stop at t=${demo.steps - 1}` : `imagined: T_max reached (${demo.steps} steps)`;
       ib.className = `badge ${demo.stop === 'value' ? 'ok' : 'no'}`;
-      setScrubber(); show(0); setState('done');
+      setScrubber(); show(0);
       break;
     }
-    case 'cancelled': setState('ready'); break;
     case 'mcap': {
       const blob = new Blob([msg.bytes], { type: 'application/octet-stream' });
       const a = document.createElement('a');
@@ -266,7 +374,8 @@ worker.onmessage = (e) => {
     case 'error': setState('error', msg.error); break;
     default: break;
   }
-};
+  onChain(0, msg);
+}
 
 async function loadOwn(files) {
   const list = Array.from(files);
@@ -298,14 +407,14 @@ function setupPickers() {
   const set = (id, key) => { if (params.get(key) !== null) $(id).value = params.get(key); };
   set('task', 'task'); set('current', 'current'); set('seedKind', 'seed'); set('init', 'init'); set('tmax', 'tmax');
   set('loop', 'loop');
-  set('temp', 'temperature'); set('flow', 'flow'); set('noiseSeed', 'noise');
+  set('temp', 'temperature'); set('flow', 'flow'); set('noiseSeed', 'noise'); set('chains', 'chains');
   const seedKindShown = () => { $('currentLabel').style.display = $('seedKind').value === 'dagger' ? 'none' : ''; };
   $('seedKind').onchange = seedKindShown;
   seedKindShown();
   $('suite').onchange = fillModels;
   $('model').onchange = fillTasks;
   $('run').onclick = start;
-  $('stop').onclick = () => call({ type: 'cancel' });
+  $('stop').onclick = () => [main0, ...extra].forEach((x) => x.w.postMessage({ type: 'cancel' }));
   $('play').onclick = togglePlay;
   $('scrubber').oninput = () => show(Number($('scrubber').value));
   $('own').onchange = () => loadOwn($('own').files);
@@ -323,8 +432,9 @@ async function main() {
     if (!res.ok) throw new Error(`HTTP ${res.status}`);
     text = await res.text();
   } catch (err) { setState('error', `cannot read index.json: ${err.message}`); return; }
-  call({ type: 'init', index: text, res, webgl2Only: params.get('backend') === 'webgl2',
-    wasm: params.get('wasm') || undefined });
+  initMsg = { type: 'init', index: text, res, webgl2Only: params.get('backend') === 'webgl2',
+    wasm: params.get('wasm') || undefined };
+  call(initMsg);
 }
 
 main();

@@ -1,6 +1,6 @@
 // The demo's Web Worker: the WAM, the simulator and the renderer run here (wasm), so the page never
 // freezes. Messages in: init (index, res, webgl2Only, wasm), load, run, cancel, mcap. Messages out: catalog, ready, loaded, seeded,
-// block, grounded, done, mcap, error.
+// block, imagined (the imagination is over; grounding follows), grounded, done, mcap, error.
 
 // Two builds of the same module (web/build.sh): pkg-relaxed/ runs its products with relaxed-SIMD
 // fused multiply-adds, pkg/ (simd128 only) is the fallback. `relaxedSimd` validates a function
@@ -80,6 +80,7 @@ async function run(settings) {
     if (cancelled) { post({ type: 'cancelled' }); return; }
   }
   const status = JSON.parse(demo.status());
+  post({ type: 'imagined', status, genSeconds });
   const g0 = performance.now();
   const grounded = JSON.parse(await demo.ground());
   const groundSeconds = (performance.now() - g0) / 1000;
