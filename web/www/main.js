@@ -12,7 +12,7 @@ const demo = {
   state: 'loading', error: null, backend: null, simd: null, wasm: null, steps: 0, values: [], stop: null,
   grounded: null, imaginedStepsPerS: null, firstBlockSeconds: null, firstBlockSinceLoad: null,
   firstActions: null, seedSeconds: null, groundedStepsPerS: null,
-  chains: [], chainsImaginedStepsPerS: null,
+  chains: [], chainsImaginedStepsPerS: null, warmSeconds: null,
 };
 window.regenDemo = demo;
 
@@ -225,9 +225,12 @@ function togglePlay() {
 // --- running -------------------------------------------------------------------------------
 function modelKey(m) { return m === ownModel ? `own:${m.name}` : m.name; }
 
+// A load message for model `m`; unless ?warm=0, with the settings of a one-call warm-up run (the
+// worker's `load`): a ReGen-dagger seed is one rendered scene, and T_max H + 1 is one model call.
 function loadMsg(m) {
-  if (m === ownModel) return { type: 'load', name: m.name, files: { weights: m.weights.slice(0), json: m.json } };
-  return { type: 'load', name: m.name, weights: m.weights, config: m.config };
+  const warm = params.get('warm') === '0' ? null : { ...settings(), seed: 'dagger', t_max: H + 1 };
+  if (m === ownModel) return { type: 'load', name: m.name, files: { weights: m.weights.slice(0), json: m.json }, warm };
+  return { type: 'load', name: m.name, weights: m.weights, config: m.config, warm };
 }
 
 function chainCount() {
@@ -264,7 +267,6 @@ async function start() {
   }));
   loadedKey = key;
   if (demo.state !== 'running') return; // an error while loading
-  runStarted = performance.now();
   workers.forEach((x, k) => x.w.postMessage({ type: 'run', settings: { ...s, init: demo.chains[k].init } }));
 }
 
@@ -325,7 +327,10 @@ function onMain(msg) {
       setState('ready');
       if (params.get('autorun') === '1') start();
       break;
-    case 'loaded': res = msg.res; statusLine(`model ${msg.name}: ${(msg.params / 1e6).toFixed(2)} M parameters`); break;
+    case 'loaded':
+      res = msg.res; demo.warmSeconds = msg.warmSeconds;
+      statusLine(`model ${msg.name}: ${(msg.params / 1e6).toFixed(2)} M parameters`);
+      break;
     case 'seeded': demo.seedSeconds = msg.seconds; break;
     case 'block': {
       const count = msg.to - msg.from;

@@ -56,7 +56,17 @@ async function load(msg) {
     json = await j.text();
   }
   const info = JSON.parse(demo.load_model(weights, json));
-  post({ type: 'loaded', name: msg.name, ...info });
+  // One hidden model call (msg.warm: settings whose seed is a single rendered scene) so that V8
+  // compiles the hot wasm functions with its optimising tier now, at load, rather than during the
+  // first replay's calls. The next run replaces this session.
+  let warmSeconds = null;
+  if (msg.warm) {
+    const w0 = performance.now();
+    await demo.start(JSON.stringify(msg.warm));
+    demo.step_block();
+    warmSeconds = (performance.now() - w0) / 1000;
+  }
+  post({ type: 'loaded', name: msg.name, ...info, warmSeconds });
 }
 
 async function run(settings) {
