@@ -22,7 +22,6 @@ let imagined = [];
 let groundedFrames = [];
 let psnrPerStep = [];
 let ownModel = null;
-let loadedKey = null;
 let playing = null;
 let runStarted = 0;
 let mcapWanted = null;
@@ -265,7 +264,6 @@ async function start() {
     x.w.postMessage(loadMsg(m));
     return loaded;
   }));
-  loadedKey = key;
   if (demo.state !== 'running') return; // an error while loading
   workers.forEach((x, k) => x.w.postMessage({ type: 'run', settings: { ...s, init: demo.chains[k].init } }));
 }

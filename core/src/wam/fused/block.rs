@@ -20,7 +20,7 @@ use rayon::prelude::*;
 
 use super::attention::{self, Dims};
 use super::pointwise::{bias_gated, bias_silu, gated_bwd, silu_bwd_in_place};
-use super::scratch::{self, give, take};
+use super::scratch::{give, take};
 use super::strided::{View, matmul_parallel};
 use super::{Host, cpu_tensor, norm, slice};
 use crate::error::{Error, Result};
@@ -77,7 +77,7 @@ impl Packing {
 }
 
 /// The activations the backward pass reads (`probs`: every head's attention probabilities, or
-/// empty when the forward pass did not keep them), handed back to [`scratch`] when dropped.
+/// empty when the forward pass did not keep them), handed back to [`super::scratch`] when dropped.
 struct Saved {
     y1: Vec<f32>,
     qkv: Vec<f32>,
@@ -177,7 +177,7 @@ fn mrow(m: &[f32], d: usize, b: usize, r: usize) -> &[f32] {
 
 impl BlockOp {
     /// The block's output, and with `train` the activations a backward pass needs (without it,
-    /// every intermediate buffer goes back to [`scratch`] at the end).
+    /// every intermediate buffer goes back to [`super::scratch`] at the end).
     fn forward(&self, x: &[f32], m: &[f32], w: &[f32], train: bool) -> (Vec<f32>, Option<Saved>) {
         let BlockShape { d, heads, mlp } = self.shape;
         let pk = Packing::new(self.shape);
@@ -315,7 +315,8 @@ impl BlockOp {
                     *a += g;
                 }
             });
-        scratch::give_all([dy1, dx2]);
+        give(dy1);
+        give(dx2);
         (dx, dm, dw)
     }
 }

@@ -100,13 +100,6 @@ pub(super) fn give(v: Vec<f32>) {
     POOL.give(v)
 }
 
-/// Hands every buffer in `vs` back ([`give`]).
-pub(super) fn give_all<const N: usize>(vs: [Vec<f32>; N]) {
-    for v in vs {
-        give(v);
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
