@@ -11,8 +11,12 @@
 //!   to -1 and the 99th to +1, clamped to [-1, 1]; a dimension whose q01 and q99 coincide
 //!   normalises to 0. Rare large commands are cut, which is why it is no longer the default.
 //!
-//! [`NormStats::denormalize_action`] is the inverse on [-1, 1] (inputs are clamped first), so
-//! `denormalize(normalize(x)) == x` for every `x` inside the normalised range.
+//! [`NormStats::denormalize_action`] is the inverse of each mode: in [`NormMode::MinMax`] it is
+//! the exact affine inverse everywhere, so a model fine-tuned on a later task whose actions fall
+//! outside the base data's range (normalised targets beyond ±1) gets those actions back; in
+//! [`NormMode::Quantile`] inputs are clamped to [-1, 1] first, as the mode clamps on the way in.
+//! Either way `denormalize(normalize(x)) == x` for every `x` inside the normalised range. Physical
+//! limits are not this module's business: [`crate::sim::Action`] clamps commands when applied.
 
 use serde::{Deserialize, Serialize};
 
@@ -143,12 +147,17 @@ impl DimStats {
         }
     }
 
-    /// Inverse of [`Self::normalize`] (in place): `y` is clamped to [-1, 1], then mapped back to
-    /// the dimension's range.
+    /// Inverse of [`Self::normalize`] (in place): the affine map back to the dimension's units,
+    /// unclamped in [`NormMode::MinMax`] (as `normalize` is), with `y` clamped to [-1, 1] first
+    /// in [`NormMode::Quantile`].
     pub fn denormalize(&self, y: &mut [f32]) {
         for (d, v) in y.iter_mut().enumerate().take(self.dim()) {
             let (lo, hi) = self.bounds(d);
-            let t = (v.clamp(-1.0, 1.0) + 1.0) * 0.5;
+            let y = match self.mode {
+                NormMode::MinMax => *v,
+                NormMode::Quantile => v.clamp(-1.0, 1.0),
+            };
+            let t = (y + 1.0) * 0.5;
             *v = lo + t * (hi - lo);
         }
     }
@@ -394,6 +403,30 @@ mod tests {
         assert_eq!(s.denormalize_action(&[0.0; 7])[4], 0.0);
         // Beyond the data range nothing is clamped on the way in.
         assert!(s.normalize_action(&[2.0, 0.0, 0.0, 0.0, 0.0, 0.5, 1.0])[0] > 1.0);
+    }
+
+    #[test]
+    fn min_max_denormalize_is_not_clamped() {
+        // A later task's actions beyond the base data's range (normalised targets past ±1) come
+        // back exactly: clamping them sent every such command to the base range's edge.
+        let s = acc_of(500, ramp_data).finish().expect("stats");
+        assert_eq!(s.action.mode, NormMode::MinMax);
+        let far = [-3.0, 0.4, 0.8, -0.7, 4.5, 0.5, 1.0];
+        let n = s.normalize_action(&far);
+        assert!(n[0] < -1.5 && n[1] > 1.5 && n[2] > 1.5 && n[4] > 1.5, "{n:?}");
+        let back = s.denormalize_action(&n);
+        for (x, y) in far.iter().zip(&back) {
+            assert!((x - y).abs() < 1e-4, "{far:?} vs {back:?}");
+        }
+        // Dimension 2 spans [-1, 0], so normalised -2 is half a range below its minimum: -1.5.
+        assert!((s.denormalize_action(&[-2.0; 7])[2] - -1.5).abs() < 1e-5);
+        let p = [2.0, -1.0, 1.5, 0.0, 0.0, -0.5, 0.7, 0.1, -0.1];
+        let back = s.denormalize_proprio(&s.normalize_proprio(&p));
+        assert!(p.iter().zip(&back).all(|(x, y)| (x - y).abs() < 1e-4), "{p:?} vs {back:?}");
+        // The quantile mode still clamps: the same input comes back at the range's edge.
+        let mut q = s.clone();
+        q.action.mode = NormMode::Quantile;
+        assert_eq!(q.denormalize_action(&[-2.0; 7])[0], q.action.q01[0]);
     }
 
     #[test]
