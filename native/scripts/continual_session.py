@@ -50,8 +50,11 @@ def parse_clock(text):
 
 
 def base_command(a):
+    # At least 2 jobs: with one, the parent runs the methods in its own process and never starts
+    # the worker whose log tells `prepare` that the plan, demos and base evaluation are written.
+    # A worker (`--only`, one method) runs in its own process whatever the number.
     return [a.regen, "continual", "--suite", a.suite, "--preset", a.preset, "--methods", "all",
-            "--out", a.out, "--jobs", str(a.jobs)] + a.extra
+            "--out", a.out, "--jobs", str(max(2, a.jobs))] + a.extra
 
 
 def worker_logs(out):
