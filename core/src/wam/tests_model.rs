@@ -7,7 +7,7 @@ use super::dit::{patchify, unpatchify};
 use super::ops::{seeded_var_builder, vars_without_grad};
 use super::tokenizer::ImageTokenizer;
 use super::*;
-use crate::data::{Episode, EpisodeMeta, Image, NormStats, Observation, Source, Step};
+use crate::data::{Episode, EpisodeMeta, Image, NormMode, NormStats, Observation, Source, Step};
 use crate::error::Error;
 
 /// A synthetic image: background tinted by `hue`, a bright square whose position moves with `t`.
@@ -105,17 +105,25 @@ fn predict_shapes_ranges_and_seeding() {
     let stats = model.stats();
     for pr in &p {
         assert_eq!(pr.actions.len(), CHUNK);
+        // Min-max actions are not clamped to the data's range (a fine-tuned task may lie beyond
+        // it; `docs/wam-recipe.md`): only finite. This untrained model's seeded samples reach
+        // beyond the range (checked below), so a clamp would show.
+        assert_eq!(stats.action.mode, NormMode::MinMax);
         for a in &pr.actions {
-            for (d, x) in a.iter().enumerate() {
-                let (lo, hi) = stats.action.bounds(d);
-                assert!(*x >= lo - 1e-5 && *x <= hi + 1e-5);
-            }
+            assert!(a.iter().all(|x| x.is_finite()), "{a:?}");
         }
         assert_eq!((pr.future.agentview.width, pr.future.agentview.height), (32, 32));
         assert_eq!(pr.future.wrist.data.len(), 32 * 32 * 3);
         assert!((0.0..=1.0).contains(&pr.value));
         assert!(pr.future.proprio.iter().all(|x| x.is_finite()));
     }
+    let outside = |a: &[f32; 7]| {
+        a.iter().enumerate().any(|(d, x)| {
+            let (lo, hi) = stats.action.bounds(d);
+            *x < lo - 1e-3 || *x > hi + 1e-3
+        })
+    };
+    assert!(p.iter().any(|pr| pr.actions.iter().any(outside)), "no sample beyond the range");
     assert_eq!(model.predict(&obs, &instr, &opts).unwrap(), p);
     let other = model.predict(&obs, &instr, &PredictOptions { seed: 12, ..opts }).unwrap();
     assert_ne!(actions_of(&other), actions_of(&p));
