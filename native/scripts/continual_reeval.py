@@ -22,6 +22,9 @@ import os
 import subprocess
 import sys
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import continual_records  # noqa: E402
+
 
 def die(msg):
     sys.exit(f"continual_reeval: error: {msg}")
@@ -91,7 +94,7 @@ def main():
     p.add_argument("--stages", default="", help="comma-separated stage numbers (default: every stage)")
     p.add_argument("--extra", action="append", default=[], help="ABLATION_RUN=NAME")
     a = p.parse_args()
-    plan = load(os.path.join(a.run, "plan.json"))
+    plan = continual_records.load_plan(a.run)
     methods = a.methods.split(",") if a.methods else plan["methods"]
     os.makedirs(a.dest, exist_ok=True)
     base_tasks = plan["plan"]["stages"][0]
@@ -106,7 +109,7 @@ def main():
         run, _, name = spec.partition("=")
         if not name:
             die(f"--extra {spec}: expected RUN=NAME")
-        extra_plan = load(os.path.join(run, "plan.json"))
+        extra_plan = continual_records.load_plan(run)
         rows += stages_of(run, extra_plan, extra_plan["methods"], name + ":", only)
     lines = [f"# {plan['suite']}: stage models at execution horizon {a.exec_horizon}",
              "",
