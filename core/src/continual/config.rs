@@ -117,6 +117,21 @@ pub struct ReplayConfig {
     /// RAR keeps only its successful rollouts (a previous task none of whose rollouts succeeds
     /// contributes nothing).
     pub rar_success_only: bool,
+    /// ReGen and ReGen-chunk: start phases per seed demonstration ([`crate::regen::phase_seeds`]).
+    /// 1 (the paper's, the default) starts every chain at a demonstration's first frame; 2 starts
+    /// every other chain half a chunk (H/2 steps) into it. The chunk loop records one sample per H
+    /// steps, at the chunk starts of its chain, while a policy executing H/2 actions per query is
+    /// also queried half a chunk later; a second phase puts replay samples at such states.
+    /// ReGen-dagger's seeds are still scenes and ignore it. The grounded check re-executes a
+    /// chain from the simulator state at its seed's frame where the seed's scene is the previous
+    /// task's (Goal, the kitchen); where it is not (Object) it starts from the previous task's
+    /// init state, as for phase 0 ([`crate::regen::grounding_world`]).
+    #[serde(default = "one_phase")]
+    pub seed_phases: usize,
+}
+
+fn one_phase() -> usize {
+    1
 }
 
 /// How the models are evaluated after every stage (test split, one seed for every method).
@@ -296,6 +311,7 @@ impl ContinualConfig {
                 per_task,
                 mix: ReplayMix::Fraction(DEFAULT_REPLAY_FRACTION),
                 rar_success_only: false,
+                seed_phases: 1,
             },
             eval: StageEvalConfig::for_model(trials, base),
             generate: GenerateConfig {
@@ -328,6 +344,13 @@ impl ContinualConfig {
         }
         if self.replay.per_task == 0 {
             return bad("replays per previous task must be positive".into());
+        }
+        if self.replay.seed_phases == 0 || self.replay.seed_phases > crate::wam::CHUNK {
+            return bad(format!(
+                "seed phases must lie in 1..={}, got {}",
+                crate::wam::CHUNK,
+                self.replay.seed_phases
+            ));
         }
         if let ReplayMix::Fraction(x) = self.replay.mix
             && !(0.0..=1.0).contains(&x)

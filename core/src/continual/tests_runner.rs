@@ -250,10 +250,60 @@ fn presets_own_every_setting_and_take_the_models_inference_settings() {
         ContinualConfig { finetune: FinetuneConfig { lr: 0.0, ..paper.finetune }, ..paper.clone() },
         ContinualConfig { eval: StageEvalConfig { exec_horizon: 17, ..paper.eval }, ..paper.clone() },
         ContinualConfig { suite: Suite::Object, ..paper.clone() },
+        ContinualConfig { replay: ReplayConfig { seed_phases: 0, ..paper.replay }, ..paper.clone() },
+        ContinualConfig {
+            replay: ReplayConfig { seed_phases: crate::wam::CHUNK + 1, ..paper.replay },
+            ..paper.clone()
+        },
     ] {
         assert!(bad.validate().is_err(), "{bad:?}");
     }
     assert!("fast".parse::<Preset>().is_err());
+    // One seed phase is the paper's and what a plan written before the setting existed reads as.
+    assert_eq!(paper.replay.seed_phases, 1);
+    let mut v = serde_json::to_value(paper.replay).unwrap();
+    v.as_object_mut().unwrap().remove("seed_phases");
+    assert_eq!(serde_json::from_value::<ReplayConfig>(v).unwrap(), paper.replay);
+}
+
+#[test]
+fn two_seed_phases_start_every_other_regen_chain_half_a_chunk_into_a_demonstration() {
+    let (demos, mut cfg, mut r) = (demos(), config(), renderer());
+    cfg.generate.t_max = 20;
+    cfg.replay.per_task = 2;
+    let model = tiny_model(&demos.iter().collect::<Vec<_>>());
+    let half = crate::wam::CHUNK / 2;
+    let new: Vec<&Episode> = demos.iter().filter(|e| e.meta.task == 2).collect();
+    let firsts = |c: &ContinualConfig, r: &mut Renderer| {
+        let mut log = |_: &str| {};
+        let mut s = Strategy::RegenChunk.plugin(c, &model, None).unwrap();
+        let mut ctx = StageContext { config: c, stage: 2, demos: &demos, renderer: r, log: &mut log };
+        let out = run_stage(s.as_mut(), model.deep_clone().unwrap(), &mut ctx).unwrap();
+        out.replay_episodes.iter().map(|e| e.steps[0].obs.clone()).collect::<Vec<_>>()
+    };
+    let one = firsts(&cfg, &mut r);
+    cfg.replay.seed_phases = 2;
+    let two = firsts(&cfg, &mut r);
+    // Chains c = 0..4 (tasks 0, 1 x 2 replays) take seed c of [demo 0 at 0, demo 0 at H/2, demo 1
+    // at 0, demo 1 at H/2] with two phases, and demo c mod 2 at step 0 with one.
+    assert_eq!(
+        one,
+        vec![
+            new[0].steps[0].obs.clone(),
+            new[1].steps[0].obs.clone(),
+            new[0].steps[0].obs.clone(),
+            new[1].steps[0].obs.clone()
+        ]
+    );
+    assert_eq!(
+        two,
+        vec![
+            new[0].steps[0].obs.clone(),
+            new[0].steps[half].obs.clone(),
+            new[1].steps[0].obs.clone(),
+            new[1].steps[half].obs.clone()
+        ]
+    );
 }
 
 #[test]

@@ -40,21 +40,37 @@ impl Seed {
     /// init state (train split, `meta.init_id`, when the suite and index are valid) and its recorded
     /// initial simulator state. An episode without steps is an [`Error::InvalidArgument`].
     pub fn from_episode(ep: &Episode) -> Result<Seed> {
+        Seed::from_episode_at(ep, 0)
+    }
+
+    /// The H observations of a demonstration from step `offset` on (padded with its last frame;
+    /// an offset past the end starts at the last step), its init state as [`Self::from_episode`]
+    /// and the simulator state recorded at step `offset` (the episode's initial state for offset
+    /// 0; `None` when the step holds no state), which is where re-executing a chain seeded here
+    /// starts. A chain of the chunk loop reads the seed's first frame only, so seeds at offsets
+    /// 0 and H/2 of one demonstration start its chains half a chunk apart
+    /// ([`phase_seeds`]). An episode without steps is an [`Error::InvalidArgument`].
+    pub fn from_episode_at(ep: &Episode, offset: usize) -> Result<Seed> {
         let Some(last) = ep.steps.last() else {
             return Err(Error::InvalidArgument(format!(
                 "the {} episode of task {} has no step to seed from",
                 ep.meta.suite, ep.meta.task
             )));
         };
+        let start = offset.min(ep.steps.len() - 1);
         let frames: Vec<Observation> =
-            (0..CHUNK).map(|t| ep.steps.get(t).unwrap_or(last).obs.clone()).collect();
+            (start..start + CHUNK).map(|t| ep.steps.get(t).unwrap_or(last).obs.clone()).collect();
         let init = match (ep.meta.suite.parse::<Suite>(), ep.meta.init_id) {
             (Ok(suite), Some(id)) if (id as usize) < TRAIN_INITS => {
                 suite.init_state(TaskId(ep.meta.task), Split::Train, id as usize).ok()
             }
             _ => None,
         };
-        let state = ep.init_state.clone().or_else(|| ep.steps[0].state.clone());
+        let state = if start == 0 {
+            ep.init_state.clone().or_else(|| ep.steps[0].state.clone())
+        } else {
+            ep.steps[start].state.clone()
+        };
         Ok(Seed { frames, origin: SeedOrigin { task: ep.meta.task, init, state, init_id: ep.meta.init_id } })
     }
 
@@ -83,6 +99,23 @@ impl Seed {
         }
         Ok(())
     }
+}
+
+/// The seeds of `episodes` at `phases` start phases each: for every episode in order, the seeds at
+/// steps `0, H/phases, 2H/phases, ...` ([`Seed::from_episode_at`]), so under
+/// [`SeedPolicy::Shared`] consecutive chains cycle through the phases. One phase is
+/// [`Seed::from_episode`] of every episode. Errors: `phases` 0 or above H, an episode without steps.
+pub fn phase_seeds(episodes: &[&Episode], phases: usize) -> Result<Vec<Seed>> {
+    if phases == 0 || phases > CHUNK {
+        return Err(Error::InvalidArgument(format!("seed phases must lie in 1..={CHUNK}, got {phases}")));
+    }
+    let mut out = Vec::with_capacity(episodes.len() * phases);
+    for ep in episodes {
+        for k in 0..phases {
+            out.push(Seed::from_episode_at(ep, k * CHUNK / phases)?);
+        }
+    }
+    Ok(out)
 }
 
 /// ReGen-dagger seeds: for each train init state `indices` of `task`, the rendered initial scene

@@ -147,6 +147,54 @@ fn an_expert_oracle_imagines_the_expert_run_which_grounds_to_success() {
 }
 
 #[test]
+fn a_second_seed_phase_imagines_from_half_a_chunk_in_and_grounds_from_the_state_there() {
+    let suite = Suite::Goal;
+    let prev = suite.task(TaskId(7)).unwrap();
+    let init = suite.init_state(TaskId(0), Split::Train, 2).unwrap();
+    let run = run_expert(&prev, init, 300, 0.0, 3);
+    let mut r = renderer();
+    let mut ep = pollster::block_on(run.clone().into_episode(&prev, &mut r)).unwrap();
+    // A "current task" demonstration (goal task 0's scene, init 2) that happens to do task 7.
+    ep.meta.task = 0;
+    let obs: Vec<Observation> = ep.steps.iter().map(|s| s.obs.clone()).collect();
+    let n = obs.len();
+    let oracle = Oracle { obs: obs.clone(), actions: run.actions.clone() };
+    let half = CHUNK / 2;
+    let seeds = phase_seeds(&[&ep], 2).unwrap();
+    assert_eq!(seeds.len(), 2);
+    assert_eq!(seeds[0], Seed::from_episode(&ep).unwrap(), "phase 0 is the paper's seed");
+    assert_eq!(seeds[1].frames, obs[half..half + CHUNK].to_vec());
+    assert_eq!(seeds[1].origin.state.as_ref(), Some(&run.states[half]));
+    assert_eq!((seeds[1].origin.init, seeds[1].origin.task), (Some(init), 0));
+    assert_eq!(phase_seeds(&[&ep], 1).unwrap(), vec![seeds[0].clone()]);
+    assert!(phase_seeds(&[&ep], 0).is_err() && phase_seeds(&[&ep], CHUNK + 1).is_err());
+
+    let chains = plan_chains(suite, &[7], 2, &seeds, SeedPolicy::Shared).unwrap();
+    assert_eq!(chains.iter().map(|c| c.seed).collect::<Vec<_>>(), vec![0, 1], "chains cycle the phases");
+    let chunk = GenerateConfig { feedback: FeedbackLoop::Chunk, window: 1, ..GenerateConfig::default() };
+    let trajs = generate(&oracle, &chunk, &seeds, &chains, &mut |_| {}).unwrap();
+    let tr = &trajs[1];
+    let blocks = (tr.len() - 1) / CHUNK;
+    assert!(half + blocks * CHUNK >= n, "the blocks cover the run from step H/2 ({} steps)", tr.len());
+    for (t, s) in tr.steps[..blocks * CHUNK].iter().enumerate() {
+        assert_eq!(s.action, run.actions[(half + t).min(n - 1)], "step {t} is the run's step H/2 + {t}");
+        assert_eq!(s.obs, obs[(half + t - t % CHUNK).min(n - 1)], "step {t} holds its block's frame");
+    }
+    // Re-executed from the simulator state at step H/2, the actions reproduce what was imagined.
+    let report = ground_blocking(suite, &trajs, &mut r, &mut |_, _| {}).unwrap();
+    assert_eq!(report.grounded_success_rate, 1.0);
+    let g = &report.trajectories[1];
+    assert_eq!(g.seeded_from, SeededFrom::Seed);
+    // Blocks past the run's end hold its clamped last frame; the ones inside it match exactly.
+    let inside: Vec<&StepCheck> = g.per_step.iter().filter(|c| half + c.t < n).collect();
+    assert!(inside.len() >= 2, "{} blocks inside the run", inside.len());
+    assert!(
+        inside.iter().all(|c| c.ee_error < 1e-6 && c.psnr_agentview == 100.0),
+        "the re-execution starts where the seed's frame shows the robot"
+    );
+}
+
+#[test]
 fn an_imagined_hand_far_from_the_re_executed_one_counts_as_diverged() {
     let suite = Suite::Goal;
     let init = suite.init_state(TaskId(0), Split::Train, 0).unwrap();

@@ -10,8 +10,8 @@ use super::super::plugin::{ContinualStrategy, Replay};
 use crate::data::Episode;
 use crate::error::Result;
 use crate::regen::{
-    FeedbackLoop, GenerateConfig, PseudoTrajectory, Seed, SeedPolicy, dagger_seeds_blocking, generate,
-    ground_blocking, plan_chains,
+    FeedbackLoop, GenerateConfig, PseudoTrajectory, SeedPolicy, dagger_seeds_blocking, generate,
+    ground_blocking, phase_seeds, plan_chains,
 };
 use crate::wam::CandleWam;
 
@@ -46,9 +46,7 @@ impl ContinualStrategy for GenerativeReplay {
             (seeds, SeedPolicy::OwnTask)
         } else {
             let introduced = ctx.introduced().to_vec();
-            let seeds =
-                ctx.demos_of(&introduced).into_iter().map(Seed::from_episode).collect::<Result<Vec<_>>>()?;
-            (seeds, SeedPolicy::Shared)
+            (phase_seeds(&ctx.demos_of(&introduced), c.replay.seed_phases)?, SeedPolicy::Shared)
         };
         let chains = plan_chains(c.suite, &previous, c.replay.per_task, &seeds, policy)?;
         let name = self.kind();

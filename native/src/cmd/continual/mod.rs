@@ -85,6 +85,12 @@ pub struct ContinualArgs {
     /// RAR replays only its successful rollouts.
     #[arg(long)]
     rar_success_only: bool,
+    /// ReGen and ReGen-chunk: start phases per seed demonstration (1: every chain starts at a
+    /// demonstration's first frame, the paper's; 2: every other chain starts half a chunk into it,
+    /// so the chunk loop's replays also hold states a policy executing 8 of 16 actions is queried
+    /// at; default 1).
+    #[arg(long, value_parser = parse_positive)]
+    seed_phases: Option<usize>,
     /// Mini-batch size of fine-tuning (default: the preset's).
     #[arg(long, value_parser = parse_positive)]
     batch: Option<usize>,
@@ -198,6 +204,7 @@ fn requested(a: &ContinualArgs, preset: Preset) -> anyhow::Result<Protocol> {
     c.replay.per_task = a.replays.unwrap_or(c.replay.per_task);
     c.replay.mix = a.replay_fraction.unwrap_or(c.replay.mix);
     c.replay.rar_success_only = a.rar_success_only;
+    c.replay.seed_phases = a.seed_phases.unwrap_or(c.replay.seed_phases);
     c.generate.t_max = a.t_max.unwrap_or(c.generate.t_max);
     c.generate.best_of = a.best_of.unwrap_or(c.generate.best_of);
     c.generate = c.generate.with_termination(a.termination);
