@@ -11,6 +11,8 @@ use crate::error::{Error, Result};
 
 /// The re-execution of the generated replay ([`crate::regen::GroundedReport`]).
 pub const GROUNDED: &str = "grounded";
+/// Which generated replays the kinematic screen kept ([`crate::regen::Consistency`]).
+pub const CONSISTENCY: &str = "consistency";
 /// PackNet's pruning of the stage ([`super::PruneCheck`]).
 pub const PRUNE: &str = "prune";
 /// Imagined vs demonstrated end-effector paths ([`XyPaths`]).

@@ -128,6 +128,12 @@ pub struct ReplayConfig {
     /// init state, as for phase 0 ([`crate::regen::grounding_world`]).
     #[serde(default = "one_phase")]
     pub seed_phases: usize,
+    /// ReGen and ReGen-chunk: keep out of the replay every chunk-loop pseudo-trajectory one of whose
+    /// blocks imagines the hand farther than this (m) from where its own actions command it
+    /// ([`crate::regen::Consistency`]; `None`, the default: keep every one). The paper's loop has
+    /// no such check and ignores it.
+    #[serde(default)]
+    pub max_residual: Option<f32>,
 }
 
 fn one_phase() -> usize {
@@ -312,6 +318,7 @@ impl ContinualConfig {
                 mix: ReplayMix::Fraction(DEFAULT_REPLAY_FRACTION),
                 rar_success_only: false,
                 seed_phases: 1,
+                max_residual: None,
             },
             eval: StageEvalConfig::for_model(trials, base),
             generate: GenerateConfig {
@@ -351,6 +358,9 @@ impl ContinualConfig {
                 crate::wam::CHUNK,
                 self.replay.seed_phases
             ));
+        }
+        if self.replay.max_residual.is_some_and(|m| !(m.is_finite() && m > 0.0)) {
+            return bad(format!("the residual tolerance {:?} must be positive", self.replay.max_residual));
         }
         if let ReplayMix::Fraction(x) = self.replay.mix
             && !(0.0..=1.0).contains(&x)

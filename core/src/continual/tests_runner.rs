@@ -307,6 +307,34 @@ fn two_seed_phases_start_every_other_regen_chain_half_a_chunk_into_a_demonstrati
 }
 
 #[test]
+fn the_residual_screen_keeps_inconsistent_chunk_replays_out_and_files_what_it_did() {
+    let (demos, mut cfg, mut r) = (demos(), config(), renderer());
+    cfg.generate.t_max = 40;
+    let model = tiny_model(&demos.iter().collect::<Vec<_>>());
+    let mut log = |_: &str| {};
+    let mut run = |c: &ContinualConfig, r: &mut Renderer| {
+        let mut s = Strategy::RegenChunk.plugin(c, &model, None).unwrap();
+        let mut ctx = StageContext { config: c, stage: 2, demos: &demos, renderer: r, log: &mut log };
+        run_stage(s.as_mut(), model.deep_clone().unwrap(), &mut ctx).unwrap()
+    };
+    let all = run(&cfg, &mut r);
+    assert_eq!(all.replay_episodes.len(), 2);
+    assert!(all.analyses.get::<crate::regen::Consistency>(analyses::CONSISTENCY).unwrap().is_none());
+    // An untrained model's imagined hand is nowhere near its commands: a 1 micron tolerance keeps
+    // nothing, a 100 m one everything; the screen is filed either way.
+    for (tol, kept) in [(1e-6, 0), (100.0, 2)] {
+        cfg.replay.max_residual = Some(tol);
+        let out = run(&cfg, &mut r);
+        let s: crate::regen::Consistency = out.analyses.get(analyses::CONSISTENCY).unwrap().unwrap();
+        assert_eq!((s.kept, s.dropped, out.replay_episodes.len()), (kept, 2 - kept, kept), "tolerance {tol}");
+        let grounded: crate::regen::GroundedReport = out.analyses.get(analyses::GROUNDED).unwrap().unwrap();
+        assert_eq!(grounded.count, 2, "every generated replay is still grounded");
+    }
+    cfg.replay.max_residual = Some(-1.0);
+    assert!(cfg.validate().is_err());
+}
+
+#[test]
 fn rar_keeps_only_successes_when_asked() {
     let demos = demos();
     let mut cfg = config();

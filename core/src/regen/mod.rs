@@ -22,7 +22,9 @@
 //!   recorded actions (the ceiling a perfect world model would give);
 //! - [`PseudoTrajectory::to_episode`] turns a trajectory into a `pseudo` [`crate::data::Episode`],
 //!   [`GenerateSummary`] counts them;
-//! - [`ground`] re-executes trajectories in the simulator ([`GroundedReport`]).
+//! - [`ground`] re-executes trajectories in the simulator ([`GroundedReport`]);
+//!   [`block_residuals`] and [`Consistency`] ask the same of a chunk-loop trajectory without it
+//!   (its imagined hand against the motion its own actions command).
 //!
 //! Which seed a chain uses is [`plan_chains`]'s documented rule ([`SeedPolicy`]).
 //!
@@ -30,6 +32,7 @@
 //! [`CHUNK`]: crate::wam::CHUNK
 
 mod config;
+mod consistency;
 mod generate;
 mod grounded;
 mod naive;
@@ -47,6 +50,7 @@ pub use config::{
     FeedbackLoop, GenerateConfig, RECOMMENDED_FLOW_STEPS, RECOMMENDED_TEMPERATURE, Termination, clean_value,
     terminates,
 };
+pub use consistency::{Consistency, DEFAULT_MAX_RESIDUAL, ScreenedTrajectory, block_residuals};
 pub use generate::{GenerateProgress, Generator, generate};
 #[cfg(not(target_arch = "wasm32"))]
 pub use grounded::ground_blocking;

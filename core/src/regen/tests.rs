@@ -587,3 +587,60 @@ fn the_step_wise_generator_streams_blocks_that_add_up_to_generate() {
     assert_eq!(g.progress().finished, chains.len());
     assert_same(&g.into_trajectories(), &whole, "the step-wise generator equals generate");
 }
+
+/// A chunk-loop trajectory of `blocks` blocks and its terminal step: every action moves +x at
+/// `speed` (normalised), and block `b`'s frame puts the hand at x = `xs[b]`.
+fn moving(xs: &[f32], speed: f32, task: usize, replay: usize) -> PseudoTrajectory {
+    let steps = xs
+        .iter()
+        .enumerate()
+        .flat_map(|(b, &x)| {
+            let mut proprio = [0.0; 9];
+            proprio[0] = x;
+            proprio[2] = 0.2;
+            let obs = Observation { agentview: Image::new(RES, RES), wrist: Image::new(RES, RES), proprio };
+            let n = if b + 1 == xs.len() { 1 } else { CHUNK };
+            (0..n).map(move |_| PseudoStep {
+                obs: obs.clone(),
+                action: [speed, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0],
+                value: 0.5,
+            })
+        })
+        .collect();
+    PseudoTrajectory {
+        task,
+        instruction: String::new(),
+        replay,
+        seed_index: 0,
+        seed: SeedOrigin { task, init: None, state: None, init_id: None },
+        steps,
+        frame_stride: CHUNK,
+        stopped_by_value: false,
+    }
+}
+
+#[test]
+fn block_residuals_measure_the_imagined_hand_against_the_commanded_motion() {
+    let step = crate::sim::POS_SCALE * CHUNK as f32; // one block at action 1
+    // Consistent: each block's outcome is where its 16 actions at 0.5 take the hand.
+    let good = moving(&[0.3, 0.3 + 0.5 * step, 0.3 + step], 0.5, 0, 0);
+    let r = block_residuals(&good).unwrap();
+    assert_eq!(r.len(), 2, "two blocks with an outcome frame");
+    assert!(r.iter().all(|&x| x < 1e-6), "{r:?}");
+    // The second block imagines the hand 10 cm short of its command; actions past 1 are clamped.
+    let bad = moving(&[0.3, 0.3 + step, 0.3 + 2.0 * step - 0.1], 3.0, 0, 1);
+    let r = block_residuals(&bad).unwrap();
+    assert!(r[0] < 1e-6 && (r[1] - 0.1).abs() < 1e-5, "{r:?}");
+    // The paper's loop records first actions of different chunks: nothing to check.
+    let paper = PseudoTrajectory { frame_stride: 1, ..good.clone() };
+    assert_eq!(block_residuals(&paper), None);
+    let s = Consistency::screen(&[good.clone(), bad.clone(), paper], DEFAULT_MAX_RESIDUAL);
+    assert_eq!((s.kept, s.dropped), (2, 1));
+    assert!(s.is_kept(0) && !s.is_kept(1) && s.is_kept(2) && !s.is_kept(3));
+    assert_eq!((s.trajectories[1].task, s.trajectories[1].replay), (0, 1));
+    assert!((s.trajectories[1].max_residual.unwrap() - 0.1).abs() < 1e-5);
+    assert_eq!(s.trajectories[2].max_residual, None);
+    assert_eq!(Consistency::screen(&[bad], 0.2).kept, 1, "a looser tolerance keeps it");
+    let v = serde_json::to_value(&s).unwrap();
+    assert_eq!(serde_json::from_value::<Consistency>(v).unwrap(), s);
+}

@@ -4,13 +4,13 @@
 //! measure how real the replay is.
 
 use super::super::Strategy;
-use super::super::analyses::{Analyses, GROUNDED, XY, XyPaths};
+use super::super::analyses::{Analyses, CONSISTENCY, GROUNDED, XY, XyPaths};
 use super::super::context::StageContext;
 use super::super::plugin::{ContinualStrategy, Replay};
 use crate::data::Episode;
 use crate::error::Result;
 use crate::regen::{
-    FeedbackLoop, GenerateConfig, PseudoTrajectory, SeedPolicy, dagger_seeds_blocking, generate,
+    Consistency, FeedbackLoop, GenerateConfig, PseudoTrajectory, SeedPolicy, dagger_seeds_blocking, generate,
     ground_blocking, phase_seeds, plan_chains,
 };
 use crate::wam::CandleWam;
@@ -60,12 +60,33 @@ impl ContinualStrategy for GenerativeReplay {
             FeedbackLoop::Chunk => gen_cfg.with_recommended_generator(),
         };
         let trajectories = generate(model, &gen_cfg, &seeds, &chains, &mut |_| {})?;
-        let successes = trajectories.iter().filter(|t| t.stopped_by_value).count();
         (ctx.log)(&format!("{name} stage {}: grounding", ctx.stage));
         let grounded = ground_blocking(c.suite, &trajectories, ctx.renderer, &mut |_, _| {})?;
-        let episodes = trajectories.iter().map(|t| t.to_episode(c.suite, ctx.stage as u32)).collect();
         let mut analyses = Analyses::new();
         analyses.insert(GROUNDED, &grounded)?;
+        // Every trajectory is grounded (the analysis); the screen decides which are replayed.
+        let screen = match (c.replay.max_residual, gen_cfg.feedback) {
+            (Some(tol), FeedbackLoop::Chunk) => {
+                let s = Consistency::screen(&trajectories, tol);
+                (ctx.log)(&format!(
+                    "{name} stage {}: {} of {} pseudo-trajectories within {tol} m of their actions",
+                    ctx.stage,
+                    s.kept,
+                    trajectories.len()
+                ));
+                analyses.insert(CONSISTENCY, &s)?;
+                Some(s)
+            }
+            _ => None,
+        };
+        let kept: Vec<&PseudoTrajectory> = trajectories
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| screen.as_ref().is_none_or(|s| s.is_kept(*i)))
+            .map(|(_, t)| t)
+            .collect();
+        let successes = kept.iter().filter(|t| t.stopped_by_value).count();
+        let episodes = kept.iter().map(|t| t.to_episode(c.suite, ctx.stage as u32)).collect();
         if let Some(xy) = xy_paths(ctx.demos, &trajectories) {
             analyses.insert(XY, &xy)?;
         }

@@ -91,6 +91,11 @@ pub struct ContinualArgs {
     /// at; default 1).
     #[arg(long, value_parser = parse_positive)]
     seed_phases: Option<usize>,
+    /// ReGen-chunk: keep out of the replay every pseudo-trajectory one of whose blocks imagines the
+    /// hand farther than M metres from where its own actions command it (no simulator needed;
+    /// default: keep every one).
+    #[arg(long, value_name = "M", value_parser = parse_metres)]
+    max_residual: Option<f64>,
     /// Mini-batch size of fine-tuning (default: the preset's).
     #[arg(long, value_parser = parse_positive)]
     batch: Option<usize>,
@@ -170,6 +175,14 @@ fn parse_lr(s: &str) -> Result<f64, String> {
     }
 }
 
+/// A positive distance in metres.
+fn parse_metres(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("`{s}` is not a positive distance in metres")),
+    }
+}
+
 /// `--prune`: `by-tasks` or a fraction in [0, 1).
 fn parse_prune(s: &str) -> Result<Prune, String> {
     s.parse::<Prune>().map_err(|e| e.to_string())
@@ -205,6 +218,7 @@ fn requested(a: &ContinualArgs, preset: Preset) -> anyhow::Result<Protocol> {
     c.replay.mix = a.replay_fraction.unwrap_or(c.replay.mix);
     c.replay.rar_success_only = a.rar_success_only;
     c.replay.seed_phases = a.seed_phases.unwrap_or(c.replay.seed_phases);
+    c.replay.max_residual = a.max_residual.map(|m| m as f32).or(c.replay.max_residual);
     c.generate.t_max = a.t_max.unwrap_or(c.generate.t_max);
     c.generate.best_of = a.best_of.unwrap_or(c.generate.best_of);
     c.generate = c.generate.with_termination(a.termination);
