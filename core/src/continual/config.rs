@@ -129,7 +129,7 @@ pub struct ReplayConfig {
     #[serde(default = "one_phase")]
     pub seed_phases: usize,
     /// ReGen and ReGen-chunk: keep out of the replay every chunk-loop pseudo-trajectory one of whose
-    /// blocks imagines the hand farther than this (m) from where its own actions command it
+    /// blocks imagines the hand farther than this (m, horizontally) from where its own actions command it
     /// ([`crate::regen::Consistency`]; `None`, the default: keep every one). The paper's loop has
     /// no such check and ignores it.
     #[serde(default)]

@@ -4,9 +4,11 @@
 //! step at ±1, the action contract), so block `b`'s H recorded actions command the hand from the
 //! position its frame's proprio shows to that position plus `POS_SCALE * sum(clamp(a_t))`. The
 //! frame the WAM imagined for block `b + 1` is its prediction of where the hand went. Their
-//! distance, the block's *residual*, is how far the imagined outcome contradicts the imagined
-//! actions: a few millimetres when the world model follows its own actions (the controller tracks
-//! the command up to contacts and limits), centimetres when the imagination has left them. It
+//! horizontal (x, y) distance, the block's *residual*, is how far the imagined outcome contradicts
+//! the imagined actions: millimetres when the world model follows its own actions, centimetres
+//! when the imagination has left them. The vertical axis is left out: the table and the objects
+//! stop a descending hand, which a faithful world model imagines and the command overshoots (on
+//! object, 67% of the chunk replays have a vertical residual above 5 cm, grounded or not). It
 //! needs only the trajectory, so a replay can be screened where no simulator exists; the grounded
 //! check ([`super::ground`]) is the simulator's version of the same question.
 
@@ -19,7 +21,7 @@ use crate::sim::POS_SCALE;
 /// (the grounded check's divergence distance, [`super::DIVERGE_M`]).
 pub const DEFAULT_MAX_RESIDUAL: f32 = super::grounded::DIVERGE_M;
 
-/// The residual of every block of `tr` whose outcome frame is in the trajectory (block `b` at
+/// The horizontal residual of every block of `tr` whose outcome frame is in the trajectory (block `b` at
 /// steps `bH .. bH + H - 1`, outcome at step `(b + 1)H`), in order; `None` for a trajectory of the
 /// paper's loop (frame stride 1), whose fed-back frames are the outcomes of chunks it did not
 /// record.
@@ -34,7 +36,7 @@ pub fn block_residuals(tr: &PseudoTrajectory) -> Option<Vec<f32>> {
         let start = &tr.steps[b * h].obs.proprio;
         let end = &tr.steps[(b + 1) * h].obs.proprio;
         let mut d2 = 0.0f32;
-        for axis in 0..3 {
+        for axis in 0..2 {
             let moved: f32 =
                 tr.steps[b * h..(b + 1) * h].iter().map(|s| s.action[axis].clamp(-1.0, 1.0)).sum();
             let commanded = start[axis] + POS_SCALE * moved;

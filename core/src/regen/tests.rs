@@ -632,6 +632,10 @@ fn block_residuals_measure_the_imagined_hand_against_the_commanded_motion() {
     let r = block_residuals(&bad).unwrap();
     assert!(r[0] < 1e-6 && (r[1] - 0.1).abs() < 1e-5, "{r:?}");
     // The paper's loop records first actions of different chunks: nothing to check.
+    // A hand that stops on the table (z) while its actions still push down is no inconsistency.
+    let mut table = good.clone();
+    table.steps.iter_mut().for_each(|s| s.action[2] = -1.0);
+    assert!(block_residuals(&table).unwrap().iter().all(|&x| x < 1e-6));
     let paper = PseudoTrajectory { frame_stride: 1, ..good.clone() };
     assert_eq!(block_residuals(&paper), None);
     let s = Consistency::screen(&[good.clone(), bad.clone(), paper], DEFAULT_MAX_RESIDUAL);

@@ -92,7 +92,7 @@ pub struct ContinualArgs {
     #[arg(long, value_parser = parse_positive)]
     seed_phases: Option<usize>,
     /// ReGen-chunk: keep out of the replay every pseudo-trajectory one of whose blocks imagines the
-    /// hand farther than M metres from where its own actions command it (no simulator needed;
+    /// hand farther than M metres (horizontally) from where its own actions command it (no simulator needed;
     /// default: keep every one).
     #[arg(long, value_name = "M", value_parser = parse_metres)]
     max_residual: Option<f64>,
