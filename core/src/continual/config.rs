@@ -128,10 +128,10 @@ pub struct ReplayConfig {
     /// init state, as for phase 0 ([`crate::regen::grounding_world`]).
     #[serde(default = "one_phase")]
     pub seed_phases: usize,
-    /// ReGen and ReGen-chunk: keep out of the replay every chunk-loop pseudo-trajectory one of whose
-    /// blocks imagines the hand farther than this (m, horizontally) from where its own actions command it
-    /// ([`crate::regen::Consistency`]; `None`, the default: keep every one). The paper's loop has
-    /// no such check and ignores it.
+    /// ReGen and ReGen-chunk: keep out of the replay every chunk-loop pseudo-trajectory one of
+    /// whose blocks imagines the hand farther than this (m, horizontally) from where its own
+    /// actions command it ([`crate::regen::Consistency`]; `None`, the default: keep every one).
+    /// The paper's loop has no such check and ignores it.
     #[serde(default)]
     pub max_residual: Option<f32>,
 }
@@ -352,13 +352,7 @@ impl ContinualConfig {
         if self.replay.per_task == 0 {
             return bad("replays per previous task must be positive".into());
         }
-        if self.replay.seed_phases == 0 || self.replay.seed_phases > crate::wam::CHUNK {
-            return bad(format!(
-                "seed phases must lie in 1..={}, got {}",
-                crate::wam::CHUNK,
-                self.replay.seed_phases
-            ));
-        }
+        crate::regen::check_seed_phases(self.replay.seed_phases)?;
         if self.replay.max_residual.is_some_and(|m| !(m.is_finite() && m > 0.0)) {
             return bad(format!("the residual tolerance {:?} must be positive", self.replay.max_residual));
         }

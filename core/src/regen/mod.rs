@@ -65,5 +65,7 @@ pub use rendered::generate_rendered;
 pub use rendered::generate_rendered_blocking;
 #[cfg(not(target_arch = "wasm32"))]
 pub use seeds::dagger_seeds_blocking;
-pub use seeds::{Chain, Seed, SeedOrigin, SeedPolicy, dagger_seeds, phase_seeds, plan_chains, step_seed};
+pub use seeds::{
+    Chain, Seed, SeedOrigin, SeedPolicy, check_seed_phases, dagger_seeds, phase_seeds, plan_chains, step_seed,
+};
 pub use trajectory::{GenerateSummary, PseudoStep, PseudoTrajectory, TaskGenerated};

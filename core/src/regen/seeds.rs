@@ -106,9 +106,7 @@ impl Seed {
 /// [`SeedPolicy::Shared`] consecutive chains cycle through the phases. One phase is
 /// [`Seed::from_episode`] of every episode. Errors: `phases` 0 or above H, an episode without steps.
 pub fn phase_seeds(episodes: &[&Episode], phases: usize) -> Result<Vec<Seed>> {
-    if phases == 0 || phases > CHUNK {
-        return Err(Error::InvalidArgument(format!("seed phases must lie in 1..={CHUNK}, got {phases}")));
-    }
+    check_seed_phases(phases)?;
     let mut out = Vec::with_capacity(episodes.len() * phases);
     for ep in episodes {
         for k in 0..phases {
@@ -116,6 +114,14 @@ pub fn phase_seeds(episodes: &[&Episode], phases: usize) -> Result<Vec<Seed>> {
         }
     }
     Ok(out)
+}
+
+/// Checks a number of seed phases for [`phase_seeds`]: 1 to H.
+pub fn check_seed_phases(phases: usize) -> Result<()> {
+    if phases == 0 || phases > CHUNK {
+        return Err(Error::InvalidArgument(format!("seed phases must lie in 1..={CHUNK}, got {phases}")));
+    }
+    Ok(())
 }
 
 /// ReGen-dagger seeds: for each train init state `indices` of `task`, the rendered initial scene

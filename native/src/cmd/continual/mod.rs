@@ -92,8 +92,8 @@ pub struct ContinualArgs {
     #[arg(long, value_parser = parse_positive)]
     seed_phases: Option<usize>,
     /// ReGen-chunk: keep out of the replay every pseudo-trajectory one of whose blocks imagines the
-    /// hand farther than M metres (horizontally) from where its own actions command it (no simulator needed;
-    /// default: keep every one).
+    /// hand farther than M metres (horizontally) from where its own actions command it (no
+    /// simulator needed; default: keep every one).
     #[arg(long, value_name = "M", value_parser = parse_metres)]
     max_residual: Option<f64>,
     /// Mini-batch size of fine-tuning (default: the preset's).
@@ -169,17 +169,19 @@ fn default_base(suite: Suite) -> PathBuf {
 
 /// `--lr`: a positive, finite learning rate.
 fn parse_lr(s: &str) -> Result<f64, String> {
-    match s.parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err(format!("`{s}` is not a positive learning rate")),
-    }
+    parse_positive_f64(s, "learning rate")
 }
 
 /// A positive distance in metres.
 fn parse_metres(s: &str) -> Result<f64, String> {
+    parse_positive_f64(s, "distance in metres")
+}
+
+/// A finite number above 0; `what` names it in the error.
+fn parse_positive_f64(s: &str, what: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
         Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err(format!("`{s}` is not a positive distance in metres")),
+        _ => Err(format!("`{s}` is not a positive {what}")),
     }
 }
 

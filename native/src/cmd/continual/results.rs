@@ -175,17 +175,17 @@ pub fn markdown(r: &Results) -> String {
         regen_core::continual::ReplayMix::Union => "uniform over new and replay samples".to_string(),
         regen_core::continual::ReplayMix::Fraction(f) => format!("{:.0}% of every batch", f * 100.0),
     };
-    let mut phases = match c.replay.seed_phases {
+    let mut generator = match c.replay.seed_phases {
         1 => String::new(),
         n => format!(", {n} seed phases"),
     };
     if let Some(m) = c.replay.max_residual {
-        phases += &format!(", chunk replays screened at a {m} m residual");
+        generator += &format!(", chunk replays screened at a {m} m residual");
     }
     md += &format!(
         "Stages {:?}; {} test trials per task at execution horizon {}, temperature {}, {} flow steps; \
          {} demonstrations per task; stage recipe {} steps x batch {} at lr {:e} ({} augmented \
-         copies); {} replays per previous task (T_max {}, {} termination, best-of {}{phases}), replay {mix}; base model `{}`; seed {}; started at \
+         copies); {} replays per previous task (T_max {}, {} termination, best-of {}{generator}), replay {mix}; base model `{}`; seed {}; started at \
          commit {}, written at {}.\n\n",
         c.plan.stages,
         c.eval.trials,
